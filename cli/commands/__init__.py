@@ -1,0 +1,1 @@
+"""One module per ``rdbev`` subcommand; each defines ``command`` (a click command)."""

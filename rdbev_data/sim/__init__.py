@@ -1,0 +1,1 @@
+"""rdbev_data.sim"""
