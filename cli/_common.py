@@ -31,7 +31,9 @@ def reports_errors(func: F) -> F:
             click.echo(f"error: {where}{exc.strerror or exc}", err=True)
             sys.exit(1)
         except KeyboardInterrupt:
-            click.echo("interrupted: rerun the same command to finish; nothing complete was lost", err=True)
+            click.echo(
+                "interrupted: rerun the same command to finish; nothing complete was lost", err=True
+            )
             sys.exit(130)
 
     return wrapper  # type: ignore[return-value]

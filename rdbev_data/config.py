@@ -92,23 +92,48 @@ class RadarConfig:
         return (self.n_chirps, self.n_rx, self.n_range, self.n_doppler, 2)
 
     def __post_init__(self) -> None:
-        _check(self.hfov_deg > 0 and self.hfov_deg <= 180, "radar.hfov_deg", self.hfov_deg, "in (0, 180]")
+        _check(
+            self.hfov_deg > 0 and self.hfov_deg <= 180,
+            "radar.hfov_deg",
+            self.hfov_deg,
+            "in (0, 180]",
+        )
         _check(self.range_gate_m > 0, "radar.range_gate_m", self.range_gate_m, "> 0")
         _check(self.doppler_bin_mps > 0, "radar.doppler_bin_mps", self.doppler_bin_mps, "> 0")
         _check(self.frame_rate_hz > 0, "radar.frame_rate_hz", self.frame_rate_hz, "> 0")
-        _check(self.n_rx > 0 and self.n_range > 0 and self.n_doppler > 0, "radar.n_rx/n_range/n_doppler",
-               (self.n_rx, self.n_range, self.n_doppler), "all > 0")
+        _check(
+            self.n_rx > 0 and self.n_range > 0 and self.n_doppler > 0,
+            "radar.n_rx/n_range/n_doppler",
+            (self.n_rx, self.n_range, self.n_doppler),
+            "all > 0",
+        )
         _check(len(self.chirp_labels) > 0, "radar.chirp_labels", self.chirp_labels, "non-empty")
-        _check(len(self.rx_positions_m) == self.n_rx, "radar.rx_positions_m", self.rx_positions_m,
-               f"{self.n_rx} values (one per rx)")
-        _check(len(self.chirp_tx) == self.n_chirps, "radar.chirp_tx", self.chirp_tx,
-               f"{self.n_chirps} lists (one per chirp label)")
+        _check(
+            len(self.rx_positions_m) == self.n_rx,
+            "radar.rx_positions_m",
+            self.rx_positions_m,
+            f"{self.n_rx} values (one per rx)",
+        )
+        _check(
+            len(self.chirp_tx) == self.n_chirps,
+            "radar.chirp_tx",
+            self.chirp_tx,
+            f"{self.n_chirps} lists (one per chirp label)",
+        )
         for tx_list in self.chirp_tx:
             for tx in tx_list:
-                _check(0 <= tx < len(self.tx_positions_m), "radar.chirp_tx", self.chirp_tx,
-                       f"indices into tx_positions_m (0..{len(self.tx_positions_m) - 1})")
-        _check(self.time_source in ("receive", "header"), "radar.time_source", self.time_source,
-               "'receive' or 'header'")
+                _check(
+                    0 <= tx < len(self.tx_positions_m),
+                    "radar.chirp_tx",
+                    self.chirp_tx,
+                    f"indices into tx_positions_m (0..{len(self.tx_positions_m) - 1})",
+                )
+        _check(
+            self.time_source in ("receive", "header"),
+            "radar.time_source",
+            self.time_source,
+            "'receive' or 'header'",
+        )
 
 
 @dataclass(frozen=True)
@@ -128,8 +153,12 @@ class LidarConfig:
 
     def __post_init__(self) -> None:
         _check(self.frame_rate_hz > 0, "lidar.frame_rate_hz", self.frame_rate_hz, "> 0")
-        _check(self.time_source in ("receive", "header"), "lidar.time_source", self.time_source,
-               "'receive' or 'header'")
+        _check(
+            self.time_source in ("receive", "header"),
+            "lidar.time_source",
+            self.time_source,
+            "'receive' or 'header'",
+        )
 
 
 @dataclass(frozen=True)
@@ -151,7 +180,9 @@ class LabelConfig:
     occluded_occupied_observed: bool = False
 
     def __post_init__(self) -> None:
-        _check(self.ground in ("height", "plane"), "labels.ground", self.ground, "'height' or 'plane'")
+        _check(
+            self.ground in ("height", "plane"), "labels.ground", self.ground, "'height' or 'plane'"
+        )
         _check(0 < self.bin_deg <= 10, "labels.bin_deg", self.bin_deg, "in (0, 10]")
         _check(self.plane_distance_m > 0, "labels.plane_distance_m", self.plane_distance_m, "> 0")
 
@@ -173,8 +204,12 @@ class GridSpec:
 
     def __post_init__(self) -> None:
         _check(self.res_m > 0, "grid.res_m", self.res_m, "> 0")
-        _check(self.x_max_m > self.x_min_m and self.y_max_m > self.y_min_m, "grid extent",
-               (self.x_min_m, self.x_max_m, self.y_min_m, self.y_max_m), "max > min")
+        _check(
+            self.x_max_m > self.x_min_m and self.y_max_m > self.y_min_m,
+            "grid extent",
+            (self.x_min_m, self.x_max_m, self.y_min_m, self.y_max_m),
+            "max > min",
+        )
 
     @property
     def height(self) -> int:
@@ -216,8 +251,12 @@ class SyncConfig:
 
     def __post_init__(self) -> None:
         _check(self.anchor in ("lidar", "radar"), "sync.anchor", self.anchor, "'lidar' or 'radar'")
-        _check(self.time_source in ("receive", "header"), "sync.time_source", self.time_source,
-               "'receive' or 'header'")
+        _check(
+            self.time_source in ("receive", "header"),
+            "sync.time_source",
+            self.time_source,
+            "'receive' or 'header'",
+        )
         if self.max_offset_ms is not None:
             _check(self.max_offset_ms > 0, "sync.max_offset_ms", self.max_offset_ms, "> 0")
 
@@ -236,7 +275,9 @@ class SplitConfig:
     split_file: str | None = None
 
     def __post_init__(self) -> None:
-        _check(0.0 <= self.val_fraction <= 1.0, "split.val_fraction", self.val_fraction, "in [0, 1]")
+        _check(
+            0.0 <= self.val_fraction <= 1.0, "split.val_fraction", self.val_fraction, "in [0, 1]"
+        )
         _check(self.gap_s > 0, "split.gap_s", self.gap_s, "> 0")
 
 
@@ -300,7 +341,11 @@ def _coerce_value(name: str, value: Any, default: Any) -> Any:
         if name.endswith("chirp_tx"):
             return tuple(tuple(int(v) for v in _as_list(name, item)) for item in value)
         if inner is None:
-            inner = "" if name.endswith(("topics", "labels")) else (0 if name.endswith("ports") else 0.0)
+            inner = (
+                ""
+                if name.endswith(("topics", "labels"))
+                else (0 if name.endswith("ports") else 0.0)
+            )
         return tuple(_coerce_value(f"{name}[{i}]", v, inner) for i, v in enumerate(value))
     raise ConfigError(f"{name} has an unsupported type")  # pragma: no cover - guarded by fields
 
@@ -316,7 +361,9 @@ def rig_from_dict(data: dict[str, Any], where: str = "rig") -> RigConfig:
     known = {"name", "radar", "lidar", "labels"}
     unknown = sorted(set(data) - known)
     if unknown:
-        raise ConfigError(f"{where}: unknown section(s) {', '.join(map(repr, unknown))}; known: {sorted(known)}")
+        raise ConfigError(
+            f"{where}: unknown section(s) {', '.join(map(repr, unknown))}; known: {sorted(known)}"
+        )
     try:
         name = data.get("name", "rdbev-reference")
         if not isinstance(name, str):
@@ -346,7 +393,9 @@ def load_rig(path: str | Path | None) -> RigConfig:
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ConfigError(f"{p}: rig file not found; pass an existing --rig file or omit it") from None
+        raise ConfigError(
+            f"{p}: rig file not found; pass an existing --rig file or omit it"
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -36,7 +36,7 @@ def test_toml_round_trip(tmp_path) -> None:
 
 def test_partial_rig_keeps_defaults(tmp_path) -> None:
     path = tmp_path / "rig.toml"
-    path.write_text('[radar]\nx_m = 2.5\nudp_ports = [5000]\n[labels]\nground_z_m = -1.4\n')
+    path.write_text("[radar]\nx_m = 2.5\nudp_ports = [5000]\n[labels]\nground_z_m = -1.4\n")
     rig = load_rig(path)
     assert rig.radar.x_m == 2.5
     assert rig.radar.udp_ports == (5000,)
@@ -72,7 +72,10 @@ def test_missing_rig_file(tmp_path) -> None:
         load_rig(tmp_path / "nope.toml")
 
 
-@pytest.mark.parametrize(("res", "shape", "key"), [(0.5, (120, 152), "0.5"), (0.4, (150, 190), "0.4"), (0.35, (172, 218), "0.35")])
+@pytest.mark.parametrize(
+    ("res", "shape", "key"),
+    [(0.5, (120, 152), "0.5"), (0.4, (150, 190), "0.4"), (0.35, (172, 218), "0.35")],
+)
 def test_grid_shapes(res: float, shape: tuple[int, int], key: str) -> None:
     grid = GridSpec(res_m=res)
     assert grid.shape == shape

@@ -1,0 +1,144 @@
+"""``rdbev ingest``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from rdbev_data.config import SplitConfig, SyncConfig, load_rig
+from rdbev_data.ingest import IngestOptions, IngestReport, ingest
+
+from .._common import echo_json, reports_errors
+
+
+def _print_report(report: IngestReport) -> None:
+    click.echo(
+        f"wrote {report.frames} frames in {len(report.sequences)} sequences to {report.output}"
+    )
+    for seq in report.sequences:
+        note = " (already complete, kept)" if seq.skipped_existing else ""
+        click.echo(f"  {seq.id:<32} {seq.split:<5} {seq.frames:>6} frames{note}")
+    for rec in report.recordings:
+        st = rec.offset_stats
+        radar = rec.radar or {}
+        dropped = radar.get("frames_dropped", {})
+        click.echo(
+            f"  {rec.path}: {rec.radar_frames} radar / {rec.lidar_frames} LiDAR frames, "
+            f"{rec.pairs} pairs, unpaired radar {rec.unpaired_radar} / LiDAR {rec.unpaired_lidar}, "
+            f"offset mean {st.get('mean_abs_offset_ms', 0):.2f} ms p95 {st.get('p95_abs_offset_ms', 0):.2f} ms "
+            f"max {st.get('max_abs_offset_ms', 0):.2f} ms"
+        )
+        if dropped:
+            click.echo(f"    radar frames dropped by reason: {dropped}")
+        dec = rec.decode
+        if dec.get("lidar_decode_errors") or dec.get("lidar_nonfinite_points"):
+            click.echo(
+                f"    LiDAR: {dec['lidar_decode_errors']} undecodable messages, "
+                f"{dec['lidar_nonfinite_points']} non-finite points dropped"
+            )
+    for item in report.skipped_inputs:
+        click.echo(f"  skipped input: {item}")
+    click.echo(f"  splits (frames): {report.splits}")
+
+
+@click.command("ingest")
+@click.argument("raw", nargs=-1, required=True, type=click.Path(exists=True))
+@click.option(
+    "-o", "--output", required=True, type=click.Path(), help="Dataset folder (NAME.zarr)."
+)
+@click.option(
+    "--rig", type=click.Path(dir_okay=False), help="Rig TOML (default: the paper's reference rig)."
+)
+@click.option("--radar-topic", multiple=True, help="Radar stream (topic or udp:PORT); repeatable.")
+@click.option("--lidar-topic", help="LiDAR stream (topic).")
+@click.option(
+    "--max-offset-ms", type=float, help="Pairing tolerance (default: half a radar period)."
+)
+@click.option("--anchor", type=click.Choice(["lidar", "radar"]), default="lidar", show_default=True)
+@click.option(
+    "--time-source",
+    type=click.Choice(["receive", "header"]),
+    default="receive",
+    show_default=True,
+    help="Frame time: receive/log time or the messages' header stamps.",
+)
+@click.option(
+    "--gap-s",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Cut sequences at time gaps over this.",
+)
+@click.option("--val-fraction", type=float, default=0.3, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sequence split.")
+@click.option(
+    "--split-file",
+    type=click.Path(exists=True, dir_okay=False),
+    help="Explicit sequence -> split file.",
+)
+@click.option(
+    "--keep-incomplete", is_flag=True, help="Keep incomplete radar frames (filled, flagged)."
+)
+@click.option("--overwrite", is_flag=True, help="Replace an existing dataset.")
+@click.option("--json", "json_path", help="Write the report as JSON to this file ('-' for stdout).")
+@reports_errors
+def command(
+    raw: tuple[str, ...],
+    output: str,
+    rig: str | None,
+    radar_topic: tuple[str, ...],
+    lidar_topic: str | None,
+    max_offset_ms: float | None,
+    anchor: str,
+    time_source: str,
+    gap_s: float,
+    val_fraction: float,
+    seed: int,
+    split_file: str | None,
+    keep_incomplete: bool,
+    overwrite: bool,
+    json_path: str | None,
+) -> None:
+    """Decode raw logs, pair radar and LiDAR frames, split sequences, write the dataset.
+
+    Each RAW is one recording: a log file, or a folder of files recorded together.
+
+    Example: rdbev ingest sim/seq_0000.mcap sim/seq_0001.mcap --rig sim/rig.toml -o drive.zarr
+    """
+    options = IngestOptions(
+        rig=load_rig(rig),
+        sync=SyncConfig(max_offset_ms=max_offset_ms, anchor=anchor, time_source=time_source),
+        split=SplitConfig(val_fraction=val_fraction, seed=seed, gap_s=gap_s, split_file=split_file),
+        radar_topics=radar_topic,
+        lidar_topics=(lidar_topic,) if lidar_topic else (),
+        keep_incomplete=keep_incomplete,
+        overwrite=overwrite,
+    )
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+        disable=not console.is_terminal,
+    ) as bar:
+        tasks: dict[str, Any] = {}
+
+        def progress(event: str, info: dict[str, Any]) -> None:
+            if event == "scan":
+                bar.add_task(f"scanning {info['recording']}", total=None)
+            elif event == "sequence":
+                tasks[info["id"]] = bar.add_task(f"writing {info['id']}", total=info["frames"])
+            elif event == "frame":
+                bar.advance(tasks[info["id"]])
+
+        report = ingest(raw, output, options, progress)
+    if json_path:
+        echo_json(report.to_dict(), json_path)
+    if json_path != "-":
+        _print_report(report)

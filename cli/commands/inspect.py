@@ -1,0 +1,46 @@
+"""``rdbev inspect``."""
+
+from __future__ import annotations
+
+import click
+
+from rdbev_data.ingest import inspect_logs
+
+from .._common import echo_json, reports_errors
+
+
+def _print_human(report: dict) -> None:
+    for src in report["sources"]:
+        click.echo(f"{src['path']}  [{src['format']}]")
+        for s in src["streams"]:
+            click.echo(
+                f"  {s['name']:<28} {s['type']:<36} {s['count']:>8} msgs  "
+                f"{s['rate_hz']:>8.2f} Hz  -> {s['decoder']}"
+            )
+        for p in src["sms"]:
+            click.echo(
+                f"  SMS udp:{p['udp_port']}: {p['datagrams']} datagrams, "
+                f"{p['bad_datagrams']} bad {p['bad_by_reason'] or ''}, {p['crc_errors']} CRC errors, "
+                f"app protocols {p['app_protocols']}, port ids {p['port_ids']}, "
+                f"cube frames {p['frames_complete']} complete / {p['frames_incomplete']} incomplete"
+            )
+        for key in ("skipped", "truncated_at"):
+            if key in src:
+                click.echo(f"  {key}: {src[key]}")
+
+
+@click.command("inspect")
+@click.argument("raw", nargs=-1, required=True, type=click.Path(exists=True))
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+@reports_errors
+def command(raw: tuple[str, ...], as_json: bool) -> None:
+    """Show what is in raw logs: streams, message types, counts, rates, time span, which
+    decoder takes each, and per UDP port SMS statistics.
+
+    Example: rdbev inspect capture.pcapng drive.mcap --json
+    """
+    report = inspect_logs(raw)
+    if as_json:
+        echo_json(report)
+    else:
+        _print_human(report)
