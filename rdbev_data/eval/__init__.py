@@ -1,1 +1,57 @@
-"""rdbev_data.eval"""
+"""Evaluation as in the paper: predictions store, metrics, baselines, tables and plots.
+
+- :mod:`.predictions`: the predictions store (format "rdbev-predictions" 1.0),
+  :class:`PredictionWriter` / :func:`open_predictions`.
+- :mod:`.metrics`: AP, F1 threshold, IoU, UHR, pos_frac, each defined once with its
+  formula; :mod:`.binning` says how scores are histogrammed (exact for float16).
+- :mod:`.accumulate`: :class:`EvalAccumulator`, streaming over frames in constant memory.
+- :mod:`.bands`: range and azimuth bands measured from the radar (:data:`PAPER_BANDS`).
+- :func:`evaluate`: a dataset's labels against a predictions store -> :class:`EvalResult`.
+- :mod:`.baselines`: random prior and range-energy projection, :func:`run_baseline`.
+- :mod:`.report` (tables) and :mod:`.plots` (PR curves; needs the viz extra).
+"""
+
+from .accumulate import EvalAccumulator
+from .bands import PAPER_BANDS, Band, cell_polar
+from .baselines import BASELINES, range_energy_frame, run_baseline
+from .binning import FLOAT16, FLOAT32, ScoreBinning, binning_for
+from .evaluate import SPLITS, evaluate
+from .predictions import (
+    PREDICTIONS_FORMAT,
+    PREDICTIONS_FORMAT_VERSION,
+    Predictions,
+    PredictionWriter,
+    method_name,
+    open_predictions,
+)
+from .report import band_table, format_report, main_table
+from .result import METRICS_VERSION, BandResult, EvalResult, PRCurve
+
+__all__ = [
+    "BASELINES",
+    "FLOAT16",
+    "FLOAT32",
+    "METRICS_VERSION",
+    "PAPER_BANDS",
+    "PREDICTIONS_FORMAT",
+    "PREDICTIONS_FORMAT_VERSION",
+    "SPLITS",
+    "Band",
+    "BandResult",
+    "EvalAccumulator",
+    "EvalResult",
+    "PRCurve",
+    "Predictions",
+    "PredictionWriter",
+    "ScoreBinning",
+    "band_table",
+    "binning_for",
+    "cell_polar",
+    "evaluate",
+    "format_report",
+    "main_table",
+    "method_name",
+    "open_predictions",
+    "range_energy_frame",
+    "run_baseline",
+]
