@@ -1,0 +1,123 @@
+"""``rdbev train``: train the reference RD-to-BEV model (needs the torch extra)."""
+
+from __future__ import annotations
+
+import click
+
+from rdbev_data.model import AMP_MODES, CHIRP_MODES, PRESETS, RD_ABLATIONS
+
+from .._common import echo_json, reports_errors
+
+
+@click.command("train")
+@click.argument("dataset")
+@click.option("--res", type=float, help="Label resolution in metres: 0.5 (default), 0.4, 0.35.")
+@click.option(
+    "--chirps", type=click.Choice(CHIRP_MODES), help="Chirps fed to the model (default AB)."
+)
+@click.option(
+    "--rd-ablation",
+    type=click.Choice(RD_ABLATIONS),
+    help="Collapse the Doppler or range axis of the input (default none).",
+)
+@click.option("--preset", type=click.Choice(list(PRESETS)), help="Model size (default: default).")
+@click.option("--epochs", type=click.IntRange(min=1), help="Epochs (default 50).")
+@click.option("--batch-size", type=click.IntRange(min=1), help="Frames per step (default 4).")
+@click.option("--lr", type=float, help="Initial AdamW learning rate (default 1e-4).")
+@click.option("--seed", type=int, help="Seed of weights, shuffling and workers (default 0).")
+@click.option(
+    "--amp",
+    type=click.Choice(AMP_MODES),
+    help="Mixed precision on CUDA: auto (default: bf16 if supported, else fp16), none, bf16, fp16.",
+)
+@click.option(
+    "--device",
+    type=click.Choice(["auto", "cpu", "cuda"]),
+    default="auto",
+    show_default=True,
+    help="auto = CUDA when available.",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="DataLoader worker processes.",
+)
+@click.option("--resume", is_flag=True, help="Continue the run in RUN_DIR from its last epoch.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@click.option(
+    "--json",
+    "json_path",
+    metavar="FILE",
+    help="Write the run summary with its history as JSON to FILE ('-': stdout).",
+)
+@click.option(
+    "-o",
+    "--out",
+    "run_dir",
+    required=True,
+    type=click.Path(file_okay=False),
+    help="Run folder: checkpoint.pt and history.json go here.",
+)
+@reports_errors
+def command(
+    dataset: str,
+    res: float | None,
+    chirps: str | None,
+    rd_ablation: str | None,
+    preset: str | None,
+    epochs: int | None,
+    batch_size: int | None,
+    lr: float | None,
+    seed: int | None,
+    amp: str | None,
+    device: str,
+    workers: int,
+    resume: bool,
+    no_progress: bool,
+    json_path: str | None,
+    run_dir: str,
+) -> None:
+    """Train the RD-to-BEV model on DATASET's train split, validating on val each epoch.
+
+    Defaults are the paper's: AdamW, lr 1e-4 with cosine decay, 50 epochs, batch 4,
+    masked focal loss over M_sup, labels at 0.5 m.  After every epoch RUN_DIR holds
+    checkpoint.pt (resumable with --resume, which keeps the run's own settings) and
+    history.json (loss and validation AP per epoch).
+
+    \b
+    Examples:
+      rdbev train drive.zarr --res 0.5 -o runs/ab
+      rdbev train drive.zarr --chirps B --preset tiny --epochs 5 --device cpu -o runs/b
+      rdbev train drive.zarr --rd-ablation doppler --res 0.4 -o runs/doppler
+      rdbev train drive.zarr -o runs/ab --resume
+    """
+    from rdbev_data.model import train
+
+    result = train(
+        dataset,
+        run_dir,
+        res_m=res,
+        preset=preset,
+        chirps=chirps,
+        rd_ablation=rd_ablation,
+        epochs=epochs,
+        batch_size=batch_size,
+        lr=lr,
+        seed=seed,
+        amp=amp,
+        device=device,
+        workers=workers,
+        resume=resume,
+        progress=not no_progress,
+    )
+    if json_path:
+        echo_json(result.to_dict(), json_path)
+    if json_path != "-":
+        last = result.history[-1] if result.history else {}
+        ap = last.get("val_ap")
+        click.echo(
+            f"{result.epochs_done} epochs on {result.device} ({result.n_parameters:,} parameters)"
+            f" -> {result.checkpoint}; last val AP " + ("n/a" if ap is None else f"{ap:.4f}")
+        )

@@ -1,0 +1,166 @@
+"""A torch ``Dataset`` of (RD cube, BEV targets) frames of one split of an rdbev dataset.
+
+One item (a dict of tensors) per frame:
+
+- ``"rd"``: float32 (2 chirps, 2 n_rx, R, D).  The stored int16 cube (chirp, rx, range,
+  doppler, re/im) is reordered so that the channels of each chirp are
+  ``[re rx0, ..., re rx(n-1), im rx0, ..., im rx(n-1)]`` (:func:`cube_to_input`);
+  values are the raw ADC-scale numbers (the network normalises them).
+- ``"target"``: float32 (H, W), 1 where the label state is 3 (occupied), else 0.
+- ``"sup"``: bool (H, W), M_sup = state >= 2 (free or occupied, in the radar HFOV).
+- ``"unknown"``: bool (H, W), state == 1 (in the HFOV, not observable by LiDAR).
+- ``"index"``: int64, the item's position; :meth:`RdBevFrames.locate` maps it to
+  (sequence id, frame in sequence).
+
+Zarr handles are opened on the first ``__getitem__`` of each process (and reopened after
+a fork), never in ``__init__``, so DataLoader workers each hold their own.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ..config import GridSpec, RigConfig, format_res
+from ..errors import LabelError, ModelError
+from ._config import grid_for_res
+
+__all__ = ["RdBevFrames", "cube_to_input", "labels_to_targets"]
+
+
+def cube_to_input(cube: np.ndarray) -> torch.Tensor:
+    """int16 (C, rx, R, D, 2) -> float32 (C, 2 rx, R, D), channels [re rx.., im rx..]."""
+    if cube.ndim != 5 or cube.shape[-1] != 2:
+        raise ModelError(f"cube shape {cube.shape!r} is not (chirp, rx, range, doppler, 2)")
+    c, rx, r, d, _ = cube.shape
+    src = torch.from_numpy(np.ascontiguousarray(cube)).permute(0, 4, 1, 2, 3)
+    out = torch.empty((c, 2, rx, r, d), dtype=torch.float32)
+    out.copy_(src)  # one pass: reorder and convert to float
+    return out.view(c, 2 * rx, r, d)
+
+
+def labels_to_targets(state: np.ndarray) -> dict[str, torch.Tensor]:
+    """uint8 label states (H, W) -> ``target`` (state == 3, float32), ``sup`` (state >= 2),
+    ``unknown`` (state == 1)."""
+    s = torch.from_numpy(np.ascontiguousarray(state, dtype=np.uint8))
+    return {"target": (s == 3).float(), "sup": s >= 2, "unknown": s == 1}
+
+
+class RdBevFrames(Dataset):
+    """Frames of ``split`` of the dataset at ``location`` with labels at ``res_m``.
+
+    ``labels=False`` gives the cubes only (for prediction on data without labels).  Raises
+    :class:`~rdbev_data.errors.ModelError` for an empty split and
+    :class:`~rdbev_data.errors.LabelError` when a sequence has no labels at ``res_m``.
+    """
+
+    def __init__(
+        self,
+        location: str | Path,
+        split: str | None,
+        res_m: float,
+        *,
+        labels: bool = True,
+        storage_options: dict[str, Any] | None = None,
+    ) -> None:
+        from ..store import open_dataset
+
+        self.location = str(location)
+        self.split = split
+        self.grid: GridSpec = grid_for_res(res_m)
+        self.res_key = format_res(self.grid.res_m)
+        self.with_labels = labels
+        self.storage_options = storage_options
+        dataset = open_dataset(location, storage_options=storage_options)
+        self.dataset_id: str = str(dataset.record.get("dataset_id", ""))
+        self.rig: RigConfig = dataset.rig
+        infos = [s for s in dataset.sequences(split) if s.n_frames > 0]
+        if not infos:
+            raise ModelError(
+                f"{self.location}: split {split!r} has no frames; choose a split that holds "
+                "sequences (see `rdbev info`)"
+            )
+        if labels:
+            self._check_labels(dataset, [s.id for s in infos])
+        self.sequence_ids: list[str] = [s.id for s in infos]
+        self.sequence_frames: list[int] = [int(s.n_frames) for s in infos]
+        self._starts = np.concatenate([[0], np.cumsum(self.sequence_frames)]).astype(np.int64)
+        self._pid: int | None = None
+        self._dataset: Any = None
+        self._readers: dict[str, Any] = {}
+        self._labels: dict[str, Any] = {}
+
+    def _check_labels(self, dataset: Any, seq_ids: list[str]) -> None:
+        if self.res_key not in dataset.label_resolutions():
+            raise LabelError(
+                f"{self.location}: no labels at resolution {self.res_key!r} (has "
+                f"{dataset.label_resolutions()!r}); run `rdbev labels {self.location} --res "
+                f"{self.res_key}` first"
+            )
+        for seq_id in seq_ids:
+            seq = dataset.sequence(seq_id)
+            shape = tuple(seq.labels(self.res_key).shape)
+            want = (seq.n_frames, *self.grid.shape)
+            if shape != want:
+                raise LabelError(
+                    f"{self.location}: sequence {seq_id!r} labels at {self.res_key!r} have "
+                    f"shape {shape!r}, expected {want!r}; rebuild them with `rdbev labels`"
+                )
+
+    @property
+    def cube_shape(self) -> tuple[int, int, int, int, int]:
+        return self.rig.radar.cube_shape
+
+    def __len__(self) -> int:
+        return int(self._starts[-1])
+
+    def locate(self, index: int) -> tuple[str, int]:
+        """(sequence id, frame index in that sequence) of item ``index``."""
+        if not 0 <= index < len(self):
+            raise IndexError(f"frame {index!r} out of range 0..{len(self) - 1}")
+        k = int(np.searchsorted(self._starts, index, side="right")) - 1
+        return self.sequence_ids[k], int(index - self._starts[k])
+
+    def sequence_range(self, seq_id: str) -> range:
+        """Item indices of one sequence, in frame order."""
+        k = self.sequence_ids.index(seq_id)
+        return range(int(self._starts[k]), int(self._starts[k + 1]))
+
+    def _reader(self, seq_id: str) -> Any:
+        if self._pid != os.getpid():
+            from ..store import open_dataset
+
+            self._readers, self._labels = {}, {}
+            self._dataset = open_dataset(self.location, storage_options=self.storage_options)
+            self._pid = os.getpid()
+        reader = self._readers.get(seq_id)
+        if reader is None:
+            reader = self._readers[seq_id] = self._dataset.sequence(seq_id)
+        return reader
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        seq_id, frame = self.locate(int(index))
+        reader = self._reader(seq_id)
+        cube = np.asarray(reader.cube(frame))
+        if cube.shape != self.cube_shape:
+            raise ModelError(
+                f"{self.location}: sequence {seq_id!r} frame {frame}: cube shape {cube.shape!r} "
+                f"differs from the rig's {self.cube_shape!r}"
+            )
+        item = {"rd": cube_to_input(cube), "index": torch.tensor(int(index), dtype=torch.int64)}
+        if self.with_labels:
+            labels = self._labels.get(seq_id)
+            if labels is None:
+                labels = self._labels[seq_id] = reader.labels(self.res_key)
+            item.update(labels_to_targets(np.asarray(labels[frame])))
+        return item
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state.update(_pid=None, _dataset=None, _readers={}, _labels={})
+        return state

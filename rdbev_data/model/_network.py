@@ -1,0 +1,165 @@
+"""The RD-to-BEV network of the paper (Pre-Beamforming RD-to-BEV Learning Network).
+
+Convolutions only: no angle FFT, no geometric projection.  Per frame the input is a float
+tensor (2 chirps, 2 n_rx, R, D), channels ``[re rx0..rx7, im rx0..rx7]`` per chirp.
+
+1. input ablations (:func:`~._ablation.apply_input_ablation`);
+2. per RD cell and chirp: ``x / (sqrt(mean_rx(re^2 + im^2)) + eps)``;
+3. a 1x1 Rx->K mixing conv, the same weights for both chirps;
+4. a per-chirp feature extractor (two 3x3 convs), shared by both chirps;
+5. concatenation of the two chirps + 1x1 fusion conv;
+6. an RD encoder: per width a stride-2 3x3 conv and a 3x3 conv (200x128 -> 13x8);
+7. a BEV projection encoder-decoder: a stride-2 conv to a small latent plus a global
+   context term (1x1 conv of its spatial mean, added everywhere), a bilinear resize to
+   the coarsest BEV size, two coordinate channels (cell x and y scaled to [-1, 1]) so
+   that the translation-equivariant decoder can place what the channels encode (the
+   angle, from the inter-antenna phase) at a BEV position, then per decoder width a
+   bilinear resize to the next BEV size (ceil(H / 2^k), ceil(W / 2^k), ending at exactly
+   (H, W)) and two 3x3 convs;
+8. residual BEV refinement blocks and a 1x1 head giving one occupancy logit per cell.
+
+Every conv is followed by GroupNorm and SiLU (GroupNorm because batches are small).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ._ablation import apply_input_ablation
+from ._config import ModelConfig
+
+__all__ = ["NORM_EPS", "RdBevNet", "build_model", "count_parameters", "normalize_rd"]
+
+NORM_EPS = 1e-6
+# Prior occupancy probability for the head's bias (as in the focal-loss paper): the first
+# steps then start near the true (small) positive fraction instead of p = 0.5.
+_PRIOR_P = 0.01
+
+
+def normalize_rd(x: torch.Tensor, n_rx: int, eps: float = NORM_EPS) -> torch.Tensor:
+    """Divide each RD cell of each chirp by the RMS amplitude across receive antennas.
+
+    ``x``: (B, chirp, 2 n_rx, R, D) with channels ``[re 0..n_rx-1, im 0..n_rx-1]``;
+    returns ``x / (sqrt(mean_rx(re^2 + im^2)) + eps)`` (an all-zero cell stays zero).
+    """
+    re, im = x[:, :, :n_rx], x[:, :, n_rx:]
+    rms = (re * re + im * im).mean(dim=2, keepdim=True).sqrt()
+    return x / (rms + eps)
+
+
+def _groups(channels: int) -> int:
+    for groups in (8, 4, 2):
+        if channels % groups == 0:
+            return groups
+    return 1
+
+
+class ConvBlock(nn.Sequential):
+    """k x k conv (no bias) + GroupNorm + SiLU."""
+
+    def __init__(self, c_in: int, c_out: int, kernel: int = 3, stride: int = 1) -> None:
+        super().__init__(
+            nn.Conv2d(c_in, c_out, kernel, stride=stride, padding=kernel // 2, bias=False),
+            nn.GroupNorm(_groups(c_out), c_out),
+            nn.SiLU(inplace=True),
+        )
+
+
+class ResidualBlock(nn.Module):
+    """Two 3x3 convs with a skip connection (BEV refinement)."""
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.conv1 = ConvBlock(channels, channels)
+        self.conv2 = nn.Conv2d(channels, channels, 3, padding=1, bias=False)
+        self.norm2 = nn.GroupNorm(_groups(channels), channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.silu(x + self.norm2(self.conv2(self.conv1(x))))
+
+
+class RdBevNet(nn.Module):
+    """RD cube -> BEV occupancy logits; see the module docstring for the layers.
+
+    ``forward(x)``: x float (B, 2, 2 n_rx, R, D) -> logits float (B, H, W) with
+    (H, W) = ``config.grid.shape``.
+    """
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.config = config
+        c = config
+        self.mix = nn.Conv2d(2 * c.n_rx, c.mix_channels, 1)
+        self.extractor = nn.Sequential(
+            ConvBlock(c.mix_channels, c.feature_channels),
+            ConvBlock(c.feature_channels, c.feature_channels),
+        )
+        self.fusion = ConvBlock(2 * c.feature_channels, c.fused_channels, kernel=1)
+        stages: list[nn.Module] = []
+        width = c.fused_channels
+        for out in c.encoder_channels:
+            stages += [ConvBlock(width, out, stride=2), ConvBlock(out, out)]
+            width = out
+        self.rd_encoder = nn.Sequential(*stages)
+        self.latent = nn.Sequential(
+            ConvBlock(width, c.latent_channels, stride=2),
+            ConvBlock(c.latent_channels, c.latent_channels),
+        )
+        self.context = nn.Conv2d(c.latent_channels, c.latent_channels, 1)
+        width = c.latent_channels + 2  # + coordinate channels
+        self.decoder = nn.ModuleList()
+        for out in c.decoder_channels:
+            self.decoder.append(nn.Sequential(ConvBlock(width, out), ConvBlock(out, out)))
+            width = out
+        self.refine = nn.Sequential(*[ResidualBlock(width) for _ in range(c.refine_blocks)])
+        self.head = nn.Conv2d(width, 1, 1)
+        if self.head.bias is not None:
+            nn.init.constant_(self.head.bias, -math.log((1 - _PRIOR_P) / _PRIOR_P))
+        height, width_cells = c.grid.shape
+        n = len(c.decoder_channels)
+        self.bev_sizes = [
+            (math.ceil(height / 2 ** (n - 1 - k)), math.ceil(width_cells / 2 ** (n - 1 - k)))
+            for k in range(n)
+        ]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        c = self.config
+        batch = x.shape[0]
+        x = apply_input_ablation(x, c.chirps, c.rd_ablation)
+        x = normalize_rd(x, c.n_rx)
+        r, d = x.shape[-2:]
+        per_chirp = x.reshape(batch * 2, 2 * c.n_rx, r, d)
+        feats = self.extractor(self.mix(per_chirp))
+        feats = feats.reshape(batch, 2 * c.feature_channels, r, d)
+        z = self.latent(self.rd_encoder(self.fusion(feats)))
+        z = z + self.context(z.mean(dim=(2, 3), keepdim=True))
+        z = F.interpolate(z, size=self.bev_sizes[0], mode="bilinear", align_corners=False)
+        z = torch.cat([z, _coordinates(z)], dim=1)
+        for size, stage in zip(self.bev_sizes, self.decoder, strict=True):
+            if z.shape[-2:] != size:
+                z = F.interpolate(z, size=size, mode="bilinear", align_corners=False)
+            z = stage(z)
+        return self.head(self.refine(z)).squeeze(1)
+
+
+def _coordinates(z: torch.Tensor) -> torch.Tensor:
+    """(B, 2, h, w): BEV row (x, forward) and column (y, lateral) positions in [-1, 1]."""
+    batch, _, h, w = z.shape
+    rows = torch.linspace(-1.0, 1.0, h, device=z.device, dtype=z.dtype)
+    cols = torch.linspace(-1.0, 1.0, w, device=z.device, dtype=z.dtype)
+    grid = torch.stack(torch.meshgrid(rows, cols, indexing="ij"))
+    return grid.unsqueeze(0).expand(batch, -1, -1, -1)
+
+
+def build_model(config: ModelConfig) -> RdBevNet:
+    """A freshly initialised :class:`RdBevNet` (seed torch first for reproducible weights)."""
+    return RdBevNet(config)
+
+
+def count_parameters(model: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)
