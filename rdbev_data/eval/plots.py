@@ -14,10 +14,16 @@ from typing import Any
 from ..errors import EvalError
 from .result import EvalResult, PRCurve
 
-__all__ = ["plot_pr_bands", "plot_pr_overall", "write_plots"]
+__all__ = [
+    "plot_pr_bands",
+    "plot_pr_overall",
+    "pr_bands_figure",
+    "pr_overall_figure",
+    "write_plots",
+]
 
 
-def _figure(width_in: float, height_in: float) -> tuple[Any, Any]:
+def _figure(width_in: float, height_in: float) -> Any:
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -26,7 +32,8 @@ def _figure(width_in: float, height_in: float) -> tuple[Any, Any]:
             "plots need matplotlib: install the viz extra (pip install 'rdbev-data[viz]')"
         ) from None
     fig = Figure(figsize=(width_in, height_in), dpi=120)
-    return fig, FigureCanvasAgg(fig)
+    FigureCanvasAgg(fig)  # attaches itself as fig.canvas
+    return fig
 
 
 def _ap_text(ap: float | None) -> str:
@@ -50,10 +57,9 @@ def _axes(ax: Any, title: str) -> None:
     ax.legend(fontsize=8, loc="upper right")
 
 
-def plot_pr_bands(result: EvalResult, out: str | Path) -> Path:
-    """One PNG: PR curves of the range bands (left) and azimuth bands (right), each panel
-    with the overall curve dashed; the legend gives each curve's AP."""
-    fig, canvas = _figure(9.0, 4.0)
+def pr_bands_figure(result: EvalResult) -> Any:
+    """The figure of :func:`plot_pr_bands` (a matplotlib Figure with an Agg canvas)."""
+    fig = _figure(9.0, 4.0)
     panels = {"range_m": "range bands (from the radar)", "azimuth_deg": "absolute azimuth bands"}
     axes = fig.subplots(1, len(panels))
     for ax, (quantity, title) in zip(axes, panels.items(), strict=True):
@@ -66,21 +72,32 @@ def plot_pr_bands(result: EvalResult, out: str | Path) -> Path:
         f"{result.method}: PR curves in M_sup ({result.split}, {result.res} m)", fontsize=11
     )
     fig.tight_layout()
+    return fig
+
+
+def plot_pr_bands(result: EvalResult, out: str | Path) -> Path:
+    """One PNG: PR curves of the range bands (left) and azimuth bands (right), each panel
+    with the overall curve dashed; the legend gives each curve's AP."""
     path = Path(out)
-    canvas.print_png(str(path))
+    pr_bands_figure(result).canvas.print_png(str(path))
     return path
 
 
-def plot_pr_overall(results: Sequence[EvalResult], out: str | Path) -> Path:
-    """One PNG: the overall PR curve of every result, AP in the legend."""
-    fig, canvas = _figure(5.0, 4.0)
+def pr_overall_figure(results: Sequence[EvalResult]) -> Any:
+    """The figure of :func:`plot_pr_overall`."""
+    fig = _figure(5.0, 4.0)
     ax = fig.subplots()
     for r in results:
         _draw(ax, r.curve, f"{r.method} ({_ap_text(r.ap)})")
     _axes(ax, f"PR curves in M_sup ({results[0].split}, {results[0].res} m)")
     fig.tight_layout()
+    return fig
+
+
+def plot_pr_overall(results: Sequence[EvalResult], out: str | Path) -> Path:
+    """One PNG: the overall PR curve of every result, AP in the legend."""
     path = Path(out)
-    canvas.print_png(str(path))
+    pr_overall_figure(results).canvas.print_png(str(path))
     return path
 
 
