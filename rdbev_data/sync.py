@@ -18,16 +18,16 @@ pair's ``|offset|`` is at most ``max_offset_ns``.
 The result is the same whichever sensor is the anchor, except for how exact ties are
 broken.
 
-Ties (equal ``|offset|``) are broken by a fixed total order, so the result never depends
-on input order beyond the timestamps: frames are merged into one time-sorted list (anchor
-frames before partner frames at equal times, each sensor's frames in input order), and
-of two equally close candidate pairs the one whose frames lie nearer each other in that
-list wins, then the earlier one.
+Ties (equal ``|offset|``) are broken by a fixed total order: frames are merged into one
+time-sorted list in which, at equal times, the two sensors alternate in input order
+(1st anchor, 1st partner, 2nd anchor, ...), and of two equally close candidate pairs
+the one whose frames lie nearer each other in that list wins, then the earlier one.
+So frames with duplicate timestamps pair in input order.
 
 Implementation: rounds of "mutual best" matching, each vectorised with searchsorted
 (every free frame finds its best free partner within tolerance; pairs that choose each
 other are certainly in the greedy result and are taken together).  Real sensor timing
-settles in a few rounds; if rounds stop making progress (long chains of steadily
+settles in a few rounds (two for jittered 10 Hz LiDAR against 18 Hz radar); if rounds stop making progress (long chains of steadily
 growing offsets), a heap over neighbours in the merged list finishes the job, in
 O(n log n) overall.  Both stages implement the same rule; the tests compare them with
 a plain all-pairs reference.

@@ -36,9 +36,7 @@ def make_frame(points: np.ndarray, time_ns: int, header_stamp_ns: int) -> LidarF
     # usually dense; rows are only examined when something is not finite.
     if not np.isfinite(points).all():
         finite_values = np.isfinite(points)
-        finite = finite_values[:, 0]
-        for column in PointColumn:
-            finite = finite & finite_values[:, column]
+        finite = np.logical_and.reduce([finite_values[:, column] for column in PointColumn])
         dropped = points.shape[0] - int(np.count_nonzero(finite))
         points = points[finite]
     return LidarFrame(

@@ -53,10 +53,13 @@ def decode_velodyne_scan(
         # velodyne-decoder 3.x crashes (SIGSEGV) on an empty packet list.
         return make_frame(empty_points(), time_ns, header_stamp_ns)
     buf = bytes(cdr)
-    vector = vd.PacketVector()
-    for stamp_ns, offset in packets:
-        data = buf[offset : offset + VELODYNE_PACKET_BYTES]
-        vector.append(vd.VelodynePacket(stamp_ns * 1e-9, data))
+    # Building the vector from a list is twice as fast as appending packet by packet.
+    vector = vd.PacketVector(
+        [
+            vd.VelodynePacket(stamp_ns * 1e-9, buf[offset : offset + VELODYNE_PACKET_BYTES])
+            for stamp_ns, offset in packets
+        ]
+    )
     decoder = vd.ScanDecoder(config if config is not None else vd.Config())
     try:
         _, decoded = decoder.decode(vector)

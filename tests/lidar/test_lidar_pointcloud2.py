@@ -259,6 +259,12 @@ def test_float64_beyond_float32_range_counts_as_nonfinite() -> None:
     assert frame.points.shape[0] == cloud.width - 1
 
 
+def test_memoryview_input() -> None:
+    cloud, _ = _layout("organized", np.random.default_rng(1))
+    frame = decode_pointcloud2(memoryview(cloud.cdr()), LOG_NS)
+    np.testing.assert_array_equal(frame.points, cloud.expected())
+
+
 def test_empty_cloud() -> None:
     cloud = Cloud(
         [("x", 0, F32), ("y", 4, F32), ("z", 8, F32)], {n: np.zeros((1, 0)) for n in "xyz"}, 12

@@ -118,8 +118,8 @@ def test_scan2_matches_nebula_reference(
     assert float(np.percentile(dist, 90)) < 0.15
 
 
-def test_velodyne_registry_name(scans: list[tuple[int, bytes]]) -> None:
-    frame = decode_lidar("velodyne_msgs/VelodyneScan", scans[0][1], 1)
+def test_velodyne_registry_name_and_memoryview(scans: list[tuple[int, bytes]]) -> None:
+    frame = decode_lidar("velodyne_msgs/VelodyneScan", memoryview(scans[0][1]), 1)
     assert frame.points.shape == (POINTS_PER_SCAN[0], 4)
 
 
