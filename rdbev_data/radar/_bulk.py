@@ -159,7 +159,7 @@ def parse_datagrams(data: np.ndarray, offsets: np.ndarray) -> ParsedDatagrams:
     segmented = good & ((flags & TransportFlag.SEGMENTATION) != 0)
 
     is_debug = good & (app == AppProtocol.DEBUG)
-    debug_flags = np.where(is_debug, pay[:, 4], -1)
+    debug_flags = np.where(is_debug, pay[:, 4].astype(np.int64), -1)
     bad_debug = is_debug & ((payload_length < DEBUG_HEADER_SIZE) | (debug_flags > DebugFlag.FOOTER))
     is_debug &= ~bad_debug
     first_word = _be(pay[:, 0:4])
