@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from rdbev_data.eval import BASELINES, open_predictions, run_baseline
+from rdbev_data.store import parse_storage_options
 
 from .._common import echo_json, reports_errors
 
@@ -25,9 +26,23 @@ from .._common import echo_json, reports_errors
 )
 @click.option("--overwrite", is_flag=True, help="Replace an existing predictions store.")
 @click.option("--json", "as_json", is_flag=True, help="Print a summary as JSON.")
+@click.option(
+    "--storage-option",
+    "storage_option",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="fsspec option for URL inputs (repeatable), e.g. anon=true.",
+)
 @reports_errors
 def command(
-    dataset: str, res: float, method: str, output: str, split: str, overwrite: bool, as_json: bool
+    dataset: str,
+    res: float,
+    method: str,
+    output: str,
+    split: str,
+    overwrite: bool,
+    as_json: bool,
+    storage_option: tuple[str, ...],
 ) -> None:
     """Write a baseline's predictions for DATASET to a predictions store.
 
@@ -40,7 +55,10 @@ def command(
       rdbev baselines drive.zarr --res 0.5 --method random-prior -o prior.zarr
       rdbev baselines drive.zarr --method range-energy -o energy.zarr --split all --overwrite
     """
-    path = run_baseline(dataset, res, method, output, split=split, overwrite=overwrite)
+    options = parse_storage_options(storage_option) or None
+    path = run_baseline(
+        dataset, res, method, output, split=split, overwrite=overwrite, storage_options=options
+    )
     preds = open_predictions(path)
     frames = sum(int(preds.probs(s).shape[0]) for s in preds.sequence_ids())
     summary = {

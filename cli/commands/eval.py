@@ -6,6 +6,7 @@ import click
 
 from rdbev_data.eval import SPLITS, evaluate, format_report
 from rdbev_data.eval.evaluate import open_dataset_arg
+from rdbev_data.store import parse_storage_options
 
 from .._common import echo_json, reports_errors
 
@@ -37,6 +38,13 @@ from .._common import echo_json, reports_errors
     show_default=True,
     help="Decimals in the tables (the paper uses 2).",
 )
+@click.option(
+    "--storage-option",
+    "storage_option",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="fsspec option for URL inputs (repeatable), e.g. anon=true.",
+)
 @reports_errors
 def command(
     dataset: str,
@@ -47,6 +55,7 @@ def command(
     markdown: bool,
     plots_dir: str | None,
     digits: int,
+    storage_option: tuple[str, ...],
 ) -> None:
     """Evaluate predictions stores against DATASET's labels on a split.
 
@@ -62,8 +71,9 @@ def command(
       rdbev eval drive.zarr prior.zarr energy.zarr model.zarr --markdown --plots figs/
       rdbev eval drive.zarr model.zarr --json results.json
     """
-    ds = open_dataset_arg(dataset)
-    results = [evaluate(ds, path, res, split) for path in preds]
+    options = parse_storage_options(storage_option) or None
+    ds = open_dataset_arg(dataset, options)
+    results = [evaluate(ds, path, res, split, storage_options=options) for path in preds]
     if json_path:
         data = [r.to_dict(include_curves=True) for r in results]
         echo_json(data[0] if len(data) == 1 else data, json_path)

@@ -97,7 +97,7 @@ class EvalAccumulator:
                 f"{where} frames {first_frame}..: predictions of shape {probs.shape[1:]} and "
                 f"labels of shape {states.shape[1:]} do not match the grid {self.shape}"
             )
-        self._check_dtypes(probs, states, where)
+        self._check_dtypes(probs, states, where, first_frame)
         k = probs.shape[0]
         bits = self.binning.raw_bits(probs).reshape(k, -1)
         flat_states = np.ascontiguousarray(states, dtype=np.uint8).reshape(k, -1)
@@ -116,7 +116,9 @@ class EvalAccumulator:
             self._raise_bad(int(bad), int(reason), probs, states, where, first_frame)
         self.frames += k
 
-    def _check_dtypes(self, probs: np.ndarray, states: np.ndarray, where: str) -> None:
+    def _check_dtypes(
+        self, probs: np.ndarray, states: np.ndarray, where: str, first_frame: int
+    ) -> None:
         if probs.dtype.kind != "f":
             raise EvalError(f"{where}: predictions must be float, got dtype {str(probs.dtype)!r}")
         if self.binning is FLOAT16 and probs.dtype != np.float16:
@@ -128,6 +130,13 @@ class EvalAccumulator:
             raise EvalError(f"{where}: dtype {str(probs.dtype)!r} is not supported")
         if states.dtype.kind not in "ui":
             raise EvalError(f"{where}: label states must be integers, got {str(states.dtype)!r}")
+        if states.dtype != np.uint8 and states.size and (states.min() < 0 or states.max() > 3):
+            # Checked before the cast to uint8, which would wrap 256 to 0.
+            f, row, col = (int(v) for v in np.argwhere((states < 0) | (states > 3))[0])
+            raise EvalError(
+                f"{where} frame {first_frame + f} cell (row {row}, col {col}): label state "
+                f"{states[f, row, col].item()!r} is not one of 0, 1, 2, 3"
+            )
 
     def _raise_bad(
         self,

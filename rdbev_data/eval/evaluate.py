@@ -154,9 +154,15 @@ def _probs(preds: Predictions, seq_id: str, n_frames: int, grid: GridSpec) -> An
     if seq_id not in preds.sequence_ids():
         raise EvalError(
             f"{preds.location}: no predictions for sequence {seq_id!r} (frames 0..{n_frames - 1}); "
-            "predict every sequence of the split"
+            f"the store was written for split {preds.split!r}: predict every sequence of the "
+            "split you evaluate"
         )
     probs = preds.probs(seq_id)
+    if str(probs.dtype) != preds.dtype:
+        raise EvalError(
+            f"{preds.location}: sequence {seq_id!r} predictions are {str(probs.dtype)!r}, "
+            f"the store record says {preds.dtype!r}; rewrite the store"
+        )
     if tuple(probs.shape) != (n_frames, *grid.shape):
         have = probs.shape[0] if probs.ndim else 0
         if have < n_frames:

@@ -111,6 +111,8 @@ def test_cli_errors_are_one_line(tmp_path: Path, fake_ds: FakeDataset) -> None:
     assert code == 1 and "predictions are for resolution 2.0 m, not 0.5 m" in err
     code, _, err = _run("eval", "fake.zarr", str(tmp_path / "nope.zarr"), "--res", "2.0")
     assert code == 1 and "no predictions store here" in err and "Traceback" not in err
+    code, _, err = _run("eval", "fake.zarr", prior, "--storage-option", "anon")
+    assert code == 1 and "is not KEY=VALUE" in err
     code, _, _ = _run("eval", "fake.zarr")
     assert code == 2
     code, _, _ = _run("baselines", "fake.zarr", "--method", "oracle", "-o", prior)

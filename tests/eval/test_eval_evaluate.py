@@ -152,6 +152,19 @@ def test_bad_values_in_store(tmp_path: Path, small_grid: GridSpec) -> None:
         evaluate(ds, tmp_path / "p.zarr", 2.0)
 
 
+def test_store_dtype_mismatch(tmp_path: Path, small_grid: GridSpec) -> None:
+    rng = np.random.default_rng(7)
+    ds = make_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
+    _write(tmp_path / "p.zarr", ds, small_grid, rng, dtype="float32")
+    root = zarr.open_group(str(tmp_path / "p.zarr"), mode="r+")
+    record = dict(root.attrs["rdbev_predictions"])  # type: ignore[arg-type]
+    root.attrs["rdbev_predictions"] = {**record, "dtype": "float16"}
+    with pytest.raises(
+        EvalError, match="'v' predictions are 'float32', the store record says 'float16'"
+    ):
+        evaluate(ds, tmp_path / "p.zarr", 2.0)
+
+
 def test_bad_arguments(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(6)
     ds = make_dataset(rng, small_grid, {"v": "val"}, n_frames=1)

@@ -345,6 +345,14 @@ def test_bad_state() -> None:
         acc.update(_row([0.1, 0.2, 0.3]), _states([1, 2, 4]))
 
 
+@pytest.mark.parametrize("value", [256, -1, 4])
+def test_bad_wide_state_is_not_wrapped(value: int) -> None:
+    states = np.full((2, 1, 3), 2, np.int64)
+    states[1, 0, 1] = value
+    with pytest.raises(EvalError, match=rf"frame 6 cell \(row 0, col 1\): label state {value}"):
+        _acc(3).update(np.zeros((2, 1, 3), np.float16), states, first_frame=5)
+
+
 def test_bad_shapes_and_dtypes() -> None:
     acc = _acc(3)
     with pytest.raises(EvalError, match=r"do not match the grid \(1, 3\)"):
