@@ -1,1 +1,50 @@
-"""rdbev_data.sim"""
+"""Physics-grounded simulator of the reference rig: scenes, LiDAR, FMCW radar, raw logs.
+
+- Scenes (:func:`make_scene`): seeded street scenes as triangle meshes (ground with
+  gentle slopes, parked and moving vehicles, buildings, walls, poles, pedestrians,
+  vegetation), an ego vehicle driving a straight or gently curved road.
+- LiDAR (:class:`LidarModel`): an Alpha Prime-like spinning scanner by open3d ray
+  casting, XYZIRT scans (:class:`LidarScan`).
+- Radar (:class:`RadarModel`): a DRVEGRD 152-like A/B chirp FMCW radar; scatterers seen
+  from the radar origin (occlusion by ray casting) with the radar equation, incidence,
+  Doppler from ego and object motion, per-rx phases exp(j 2 pi d sin(theta) / lambda) and
+  chirp B's TX array factor; windowed range/Doppler responses, noise, int16 cubes
+  (:class:`~rdbev_data.records.CubeFrame`).
+- Truth (:class:`TruthWriter`, :func:`load_truth`): object footprints on the BEV grid
+  per LiDAR scan.
+- Logs (:func:`simulate`): MCAP, rosbag2, rosbag1 or pcap through the radar, LiDAR and
+  sources encoders; :func:`simulate_sequence` / :class:`SequenceSim` give the same frames
+  without writing.
+"""
+
+from ._lidar import LidarModel, LidarScan, LidarSimOptions
+from ._radar import CubeStats, RadarModel, RadarSimOptions, Scatterers
+from ._scene import Scene, SceneOptions, make_scene
+from ._sequence import LidarEvent, RadarEvent, SequenceSim, SimOptions, simulate_sequence
+from ._truth import TruthFrame, TruthWriter, load_truth
+from ._writer import FORMATS, SequenceReport, SimReport, simulate
+
+__all__ = [
+    "FORMATS",
+    "CubeStats",
+    "LidarEvent",
+    "LidarModel",
+    "LidarScan",
+    "LidarSimOptions",
+    "RadarEvent",
+    "RadarModel",
+    "RadarSimOptions",
+    "Scatterers",
+    "Scene",
+    "SceneOptions",
+    "SequenceReport",
+    "SequenceSim",
+    "SimOptions",
+    "SimReport",
+    "TruthFrame",
+    "TruthWriter",
+    "load_truth",
+    "make_scene",
+    "simulate",
+    "simulate_sequence",
+]

@@ -1,0 +1,482 @@
+"""Seeded random street scenes and their motion.
+
+A :class:`Scene` is a terrain (a plane with a gentle grade and long undulations), a road
+(a straight line or a constant-curvature arc) and objects along it: parked and moving
+vehicles, buildings, walls, poles, pedestrians, trees and bushes.  The ego vehicle drives
+the road's centre line (l = 0) at a constant speed; other vehicles drive their lanes,
+pedestrians walk the sidewalks.  Objects sit where the radar looks: up to about 60 m
+ahead of the ego over the whole sequence and within +-35 m of the road.
+
+:meth:`Scene.snapshot` freezes the scene at a time: one world mesh for ray casting with
+per-triangle object ids, the world pose and velocity of every object, and the ego's
+LiDAR pose.  Road coordinates: ``s`` metres along the road, ``l`` metres to its left.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import open3d as o3d
+
+from ._geometry import Mesh, Pose, rotation_z
+from ._objects import (
+    MATERIALS,
+    ObjectShape,
+    RadarSamples,
+    SurfaceClass,
+    building,
+    bush,
+    pedestrian,
+    pole,
+    sample_surface,
+    tree,
+    vehicle,
+    wall,
+)
+
+__all__ = [
+    "Caster",
+    "Hits",
+    "Motion",
+    "Road",
+    "Scene",
+    "SceneObject",
+    "SceneOptions",
+    "Snapshot",
+    "Terrain",
+    "make_scene",
+]
+
+
+@dataclass(frozen=True)
+class SceneOptions:
+    """Knobs of the scene generator (speeds in m/s, distances in metres)."""
+
+    ego_speed_mps: tuple[float, float] = (2.0, 7.0)
+    curve_probability: float = 0.5
+    min_curve_radius_m: float = 120.0
+    max_grade: float = 0.02
+    undulation_m: float = 0.08
+    ahead_m: float = 70.0
+
+    def __post_init__(self) -> None:
+        lo, hi = self.ego_speed_mps
+        if not 0 <= lo <= hi:
+            raise ValueError(f"ego_speed_mps = {self.ego_speed_mps!r} must be 0 <= low <= high")
+
+
+@dataclass(frozen=True)
+class Terrain:
+    """Ground height z(x, y) = grade . (x, y) + amplitude sin(k . (x, y) + phase)."""
+
+    grade: tuple[float, float] = (0.0, 0.0)
+    amplitude_m: float = 0.0
+    wave: tuple[float, float] = (0.0, 0.0)
+    phase: float = 0.0
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        arg = self.wave[0] * x + self.wave[1] * y + self.phase
+        return self.grade[0] * x + self.grade[1] * y + self.amplitude_m * np.sin(arg)
+
+    def normal(self, x: float, y: float) -> np.ndarray:
+        arg = self.wave[0] * x + self.wave[1] * y + self.phase
+        gx = self.grade[0] + self.amplitude_m * self.wave[0] * math.cos(arg)
+        gy = self.grade[1] + self.amplitude_m * self.wave[1] * math.cos(arg)
+        n = np.array([-gx, -gy, 1.0])
+        return n / np.linalg.norm(n)
+
+    def mesh(self, lo_xy: np.ndarray, hi_xy: np.ndarray, step_m: float = 4.0) -> Mesh:
+        xs = np.arange(lo_xy[0], hi_xy[0] + step_m, step_m)
+        ys = np.arange(lo_xy[1], hi_xy[1] + step_m, step_m)
+        gx, gy = np.meshgrid(xs, ys, indexing="ij")
+        vertices = np.stack([gx.ravel(), gy.ravel(), self.height(gx, gy).ravel()], 1)
+        idx = np.arange(gx.size).reshape(gx.shape)
+        a, b, c, d = (
+            idx[:-1, :-1].ravel(),
+            idx[1:, :-1].ravel(),
+            idx[1:, 1:].ravel(),
+            idx[:-1, 1:].ravel(),
+        )
+        triangles = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+        return Mesh(vertices, triangles)
+
+
+@dataclass(frozen=True)
+class Road:
+    """A road centre line from the origin along +x, bending with ``curvature_per_m``."""
+
+    curvature_per_m: float = 0.0
+
+    def heading(self, s: np.ndarray | float) -> np.ndarray:
+        return np.asarray(s, np.float64) * self.curvature_per_m
+
+    def to_world(self, s: np.ndarray | float, lateral: np.ndarray | float) -> np.ndarray:
+        """World x, y (..., 2) of road coordinates."""
+        s = np.asarray(s, np.float64)
+        lat = np.asarray(lateral, np.float64)
+        k = self.curvature_per_m
+        if abs(k) < 1e-12:
+            x, y = s, np.zeros_like(s)
+        else:
+            x, y = np.sin(k * s) / k, (1.0 - np.cos(k * s)) / k
+        h = self.heading(s)
+        return np.stack([x - lat * np.sin(h), y + lat * np.cos(h)], -1)
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Where an object is at time t: fixed (speed 0) or driving along the road at
+    ``speed_mps`` (negative: against the road direction) at lateral offset ``lateral``."""
+
+    s0: float
+    lateral: float
+    speed_mps: float = 0.0
+    yaw_offset_rad: float = 0.0
+
+    def state(self, road: Road, t_s: float) -> tuple[np.ndarray, float, np.ndarray]:
+        """(world xy, yaw, world velocity xy) at ``t_s``."""
+        s = self.s0 + self.speed_mps * t_s
+        xy = road.to_world(s, self.lateral)
+        heading = float(road.heading(s))
+        yaw = heading + self.yaw_offset_rad + (math.pi if self.speed_mps < 0 else 0.0)
+        velocity = self.speed_mps * np.array([math.cos(heading), math.sin(heading)])
+        return xy, yaw, velocity
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    """An object of a scene: shape, motion, LiDAR reflectivity, radar samples (object frame)."""
+
+    object_id: int
+    shape: ObjectShape
+    motion: Motion
+    lidar_reflectivity: float
+    samples: RadarSamples
+    micro_doppler_mps: float = 0.0
+
+    @property
+    def moving(self) -> bool:
+        return self.motion.speed_mps != 0.0
+
+
+@dataclass
+class Hits:
+    """Ray cast results: ``t_hit`` float32 (N,) (inf: miss), ``normal`` float32 (N, 3)
+    (unit, either side) and ``owner`` int32 (N,) (object index; -1: ground or miss)."""
+
+    t_hit: np.ndarray
+    normal: np.ndarray
+    owner: np.ndarray
+
+
+class Caster:
+    """Ray casting against one mesh (world), with the owner object of every triangle."""
+
+    def __init__(self, mesh: Mesh, owner: np.ndarray) -> None:
+        self.n_triangles = len(mesh.triangles)
+        self.owner = owner
+        self._scene = o3d.t.geometry.RaycastingScene()
+        # Kept alive beside the tensors that view them.
+        self._vertices = np.ascontiguousarray(mesh.vertices, np.float32)
+        self._triangles = np.ascontiguousarray(mesh.triangles, np.uint32)
+        if self.n_triangles:
+            self._scene.add_triangles(
+                o3d.core.Tensor.from_numpy(self._vertices),
+                o3d.core.Tensor.from_numpy(self._triangles),
+            )
+
+    def cast(self, rays: np.ndarray) -> Hits:
+        """Hits of rays float32 (N, 6) (origin, unit direction; world)."""
+        hit = self._scene.cast_rays(
+            o3d.core.Tensor.from_numpy(np.ascontiguousarray(rays, np.float32))
+        )
+        t_hit = hit["t_hit"].numpy()
+        prim = hit["primitive_ids"].numpy()
+        found = np.flatnonzero(np.isfinite(t_hit))
+        owner = np.full(len(t_hit), -1, np.int32)
+        owner[found] = self.owner[prim[found].astype(np.int64)]
+        return Hits(t_hit, hit["primitive_normals"].numpy(), owner)
+
+
+@dataclass
+class Snapshot:
+    """The scene frozen at ``time_s`` (seconds since the sequence start).
+
+    Geometry: the scene's static caster plus one for the moving objects at this time,
+    whose bounding spheres are ``moving_centres`` float64 (M, 3) and ``moving_radii``
+    (M,) (world).  ``poses[i]`` and ``velocities[i]`` (float64 (n, 2), m/s) are object
+    i's world pose and velocity; ``lidar_pose`` the ego LiDAR frame in the world,
+    ``ego_velocity`` (3,) m/s and ``ego_yaw_rate`` rad/s.
+    """
+
+    time_s: float
+    static: Caster
+    moving: Caster
+    moving_centres: np.ndarray
+    moving_radii: np.ndarray
+    poses: list[Pose]
+    velocities: np.ndarray
+    lidar_pose: Pose
+    ego_velocity: np.ndarray
+    ego_yaw_rate: float
+
+    def cast(self, rays: np.ndarray, moving_rays: np.ndarray | None = None) -> Hits:
+        """Cast rays float32 (N, 6) (world origin, unit direction) at the whole scene.
+
+        ``moving_rays`` (int64 indices) limits the test against moving objects to the
+        rays that can reach them (the caller knows its ray layout); None tests all.
+        """
+        hits = self.static.cast(rays)
+        if self.moving.n_triangles:
+            sub = rays if moving_rays is None else rays[moving_rays]
+            if len(sub):
+                dyn = self.moving.cast(sub)
+                idx = np.arange(len(rays)) if moving_rays is None else moving_rays
+                nearer = dyn.t_hit < hits.t_hit[idx]
+                at = idx[nearer]
+                hits.t_hit[at] = dyn.t_hit[nearer]
+                hits.normal[at] = dyn.normal[nearer]
+                hits.owner[at] = dyn.owner[nearer]
+        return hits
+
+
+@dataclass
+class Scene:
+    """A generated scene; see the module docstring."""
+
+    road: Road
+    terrain: Terrain
+    ego: Motion
+    objects: list[SceneObject]
+    ground: Mesh
+    ground_samples: RadarSamples
+    lidar_height_m: float
+    #: float32 (n_objects + 1,): LiDAR reflectivity by object index + 1 (0: the ground).
+    lidar_reflectivity: np.ndarray = field(init=False, repr=False)
+    _static_poses: dict[int, Pose] = field(init=False, repr=False)
+    _static_caster: Caster | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        ground = MATERIALS[SurfaceClass.GROUND].lidar_reflectivity
+        self.lidar_reflectivity = np.array(
+            [ground] + [o.lidar_reflectivity for o in self.objects], np.float32
+        )
+        self._static_poses = {
+            i: self._pose(i, 0.0) for i, obj in enumerate(self.objects) if not obj.moving
+        }
+
+    def _pose(self, index: int, t_s: float) -> Pose:
+        xy, yaw, _ = self.objects[index].motion.state(self.road, t_s)
+        z = float(self.terrain.height(xy[0], xy[1]))
+        return Pose(rotation_z(yaw), np.array([xy[0], xy[1], z]))
+
+    def object_pose(self, index: int, t_s: float) -> Pose:
+        """Object ``index``'s pose in the world at ``t_s``."""
+        pose = self._static_poses.get(index)
+        return pose if pose is not None else self._pose(index, t_s)
+
+    def static_caster(self) -> Caster:
+        """Ray caster of the ground and the objects that never move (built once)."""
+        if self._static_caster is None:
+            parts, owners = [self.ground], [np.full(len(self.ground.triangles), -1, np.int32)]
+            for i, pose in self._static_poses.items():
+                parts.append(self.objects[i].shape.mesh.transformed(pose))
+                owners.append(np.full(len(self.objects[i].shape.mesh.triangles), i, np.int32))
+            self._static_caster = Caster(Mesh.concat(parts), np.concatenate(owners))
+        return self._static_caster
+
+    def lidar_pose(self, t_s: float) -> Pose:
+        """The ego LiDAR frame: on the terrain, tilted with its normal, yawed with the road."""
+        xy, yaw, _ = self.ego.state(self.road, t_s)
+        normal = self.terrain.normal(xy[0], xy[1])
+        forward = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        x_axis = forward - forward.dot(normal) * normal
+        x_axis /= np.linalg.norm(x_axis)
+        y_axis = np.cross(normal, x_axis)
+        ground = np.array([xy[0], xy[1], float(self.terrain.height(xy[0], xy[1]))])
+        return Pose(np.stack([x_axis, y_axis, normal], 1), ground + self.lidar_height_m * normal)
+
+    def snapshot(self, t_s: float) -> Snapshot:
+        """The scene at ``t_s`` seconds after the sequence start."""
+        parts, owners, centres, radii = [], [], [], []
+        poses, velocities = [], np.zeros((len(self.objects), 2))
+        for i, obj in enumerate(self.objects):
+            pose = self.object_pose(i, t_s)
+            poses.append(pose)
+            if obj.moving:
+                velocities[i] = obj.motion.state(self.road, t_s)[2]
+                parts.append(obj.shape.mesh.transformed(pose))
+                owners.append(np.full(len(obj.shape.mesh.triangles), i, np.int32))
+                lo, hi = obj.shape.mesh.vertices.min(0), obj.shape.mesh.vertices.max(0)
+                centres.append(pose.apply(((lo + hi) / 2)[None])[0])
+                radii.append(0.5 * float(np.linalg.norm(hi - lo)))
+        moving = Caster(
+            Mesh.concat(parts), np.concatenate(owners) if owners else np.zeros(0, np.int32)
+        )
+        _, _, ego_v = self.ego.state(self.road, t_s)
+        pose = self.lidar_pose(t_s)
+        # Velocity along the tilted x axis: the ego follows the terrain.
+        ego_velocity = pose.rotation[:, 0] * float(np.linalg.norm(ego_v))
+        yaw_rate = self.ego.speed_mps * self.road.curvature_per_m
+        return Snapshot(
+            t_s,
+            self.static_caster(),
+            moving,
+            np.asarray(centres).reshape(-1, 3),
+            np.asarray(radii),
+            poses,
+            velocities,
+            pose,
+            ego_velocity,
+            yaw_rate,
+        )
+
+
+@dataclass(frozen=True)
+class _Side:
+    """Lateral layout (l, metres) of one side of the street, from the kerb outwards."""
+
+    sign: float
+    parking: float
+    poles: float
+    sidewalk: float
+    green: float
+    wall: float
+    buildings: float
+
+
+# Right-hand traffic: ego lane at l = 0, oncoming lane at l = 3.5.
+_RIGHT = _Side(-1.0, -3.1, -4.7, -5.8, -8.5, -10.5, -11.5)
+_LEFT = _Side(1.0, 7.3, 9.2, 10.2, 12.8, 14.8, 15.8)
+
+
+def _place_row(
+    rng: np.random.Generator, s_lo: float, s_hi: float, gap: tuple[float, float], fill: float
+) -> list[float]:
+    """Centres along s of a row of slots: each slot filled with probability ``fill``."""
+    out, s = [], s_lo + rng.uniform(0, gap[1])
+    while s < s_hi:
+        if rng.random() < fill:
+            out.append(s)
+        s += rng.uniform(*gap)
+    return out
+
+
+def make_scene(
+    rng: np.random.Generator,
+    duration_s: float,
+    lidar_height_m: float,
+    options: SceneOptions | None = None,
+) -> Scene:
+    """A random street scene for a sequence of ``duration_s`` seconds."""
+    opts = options or SceneOptions()
+    speed = float(rng.uniform(*opts.ego_speed_mps))
+    curvature = 0.0
+    if rng.random() < opts.curve_probability:
+        curvature = float(
+            rng.choice([-1.0, 1.0]) * rng.uniform(1 / 600, 1 / opts.min_curve_radius_m)
+        )
+    road = Road(curvature)
+    grade = rng.uniform(-opts.max_grade, opts.max_grade, 2) * np.array([1.0, 0.5])
+    wavelength = rng.uniform(40.0, 90.0)
+    direction = rng.uniform(0, 2 * math.pi)
+    terrain = Terrain(
+        (float(grade[0]), float(grade[1])),
+        float(rng.uniform(0, opts.undulation_m)),
+        (
+            2 * math.pi / wavelength * math.cos(direction),
+            2 * math.pi / wavelength * math.sin(direction),
+        ),
+        float(rng.uniform(0, 2 * math.pi)),
+    )
+    s_end = speed * duration_s + opts.ahead_m
+    shapes: list[tuple[ObjectShape, Motion, float]] = []
+
+    def add(shape: ObjectShape, motion: Motion, micro: float = 0.0) -> None:
+        shapes.append((shape, motion, micro))
+
+    # Parked cars: right parking lane densely, left side sparsely.
+    for side_l, fill in ((_RIGHT.parking, 0.55), (_LEFT.parking, 0.3)):
+        for s in _place_row(rng, 6.0, s_end, (5.5, 14.0), fill):
+            length = rng.uniform(3.8, 4.9)
+            yaw = rng.normal(0, 0.04) + (math.pi if rng.random() < 0.3 else 0.0)
+            add(
+                vehicle(rng, length, rng.uniform(1.7, 1.95), rng.uniform(1.4, 1.7)),
+                Motion(s, side_l + rng.normal(0, 0.15), 0.0, yaw),
+            )
+    # Oncoming traffic (left lane) and maybe a lead vehicle in the ego lane.
+    for _ in range(int(rng.integers(1, 4))):
+        v = -rng.uniform(4.0, 12.0)
+        big = rng.random() < 0.2
+        dims = (
+            (rng.uniform(6.0, 9.0), 2.4, rng.uniform(2.6, 3.2))
+            if big
+            else (rng.uniform(3.9, 4.9), rng.uniform(1.7, 1.95), rng.uniform(1.4, 1.7))
+        )
+        s0 = rng.uniform(20.0, s_end + 10.0 - v * duration_s * 0.5)
+        add(vehicle(rng, *dims), Motion(s0, 3.5 + rng.normal(0, 0.1), v))
+    if rng.random() < 0.7:
+        s0 = rng.uniform(15.0, 35.0)
+        v_lead = speed + rng.uniform(-1.5, 3.0)
+        v_lead = max(v_lead, speed - (s0 - 10.0) / max(duration_s, 1e-3), 0.5)
+        add(
+            vehicle(rng, rng.uniform(3.9, 4.8), rng.uniform(1.7, 1.9), rng.uniform(1.4, 1.7)),
+            Motion(s0, rng.normal(0, 0.1), v_lead),
+        )
+    # Pedestrians on the sidewalks, walking or standing.
+    for _ in range(int(rng.integers(2, 8))):
+        lat = rng.choice([_RIGHT.sidewalk, _LEFT.sidewalk]) + rng.normal(0, 0.3)
+        v = float(rng.choice([-1.0, 1.0]) * rng.uniform(0.9, 1.6)) if rng.random() < 0.75 else 0.0
+        add(
+            pedestrian(rng, rng.uniform(1.55, 1.9)),
+            Motion(rng.uniform(5.0, s_end), float(lat), v),
+            micro=0.8 if v else 0.0,
+        )
+    for side in (_RIGHT, _LEFT):
+        # Street lights and sign posts at the kerb.
+        for s in _place_row(rng, 3.0, s_end, (18.0, 35.0), 0.9):
+            add(pole(rng, rng.uniform(4.0, 8.0), rng.uniform(0.07, 0.14)), Motion(s, side.poles))
+        # Trees and bushes behind the sidewalk, then walls, then buildings.
+        for s in _place_row(rng, 0.0, s_end, (7.0, 20.0), 0.6):
+            lat = side.green + side.sign * rng.uniform(-1.0, 1.0)
+            if rng.random() < 0.5:
+                add(tree(rng, rng.uniform(2.2, 3.2), rng.uniform(1.0, 2.4)), Motion(s, float(lat)))
+            else:
+                add(bush(rng, rng.uniform(0.5, 1.2)), Motion(s, float(lat)))
+        for s in _place_row(rng, 0.0, s_end, (20.0, 50.0), 0.35):
+            add(
+                wall(rng.uniform(6.0, 25.0), rng.uniform(0.8, 2.2)),
+                Motion(s, side.wall, 0.0, rng.normal(0, 0.03)),
+            )
+        for s in _place_row(rng, -10.0, s_end + 20.0, (14.0, 40.0), 0.65):
+            depth = rng.uniform(6.0, 15.0)
+            lat = side.buildings + side.sign * (rng.uniform(0.0, 12.0) + depth / 2)
+            add(
+                building(rng.uniform(10.0, 30.0), depth, rng.uniform(4.0, 14.0)),
+                Motion(s, float(lat), 0.0, rng.normal(0, 0.05)),
+            )
+
+    objects = []
+    for i, (shape, motion, micro) in enumerate(shapes):
+        material = MATERIALS[shape.kind]
+        reflectivity = material.lidar_reflectivity
+        if shape.kind == SurfaceClass.VEHICLE:
+            reflectivity = float(rng.uniform(0.08, 0.9))  # paint from black to white
+        samples = sample_surface(shape.mesh, material.sample_density_per_m2, rng)
+        objects.append(SceneObject(i, shape, motion, reflectivity, samples, micro))
+
+    corners = road.to_world(
+        np.array([-60.0, -60.0, s_end + 60.0, s_end + 60.0]), np.array([-60.0, 60.0, -60.0, 60.0])
+    )
+    path = road.to_world(np.linspace(-60.0, s_end + 60.0, 32), np.zeros(32))
+    lo = np.minimum(corners.min(0), path.min(0) - 60.0)
+    hi = np.maximum(corners.max(0), path.max(0) + 60.0)
+    ground = terrain.mesh(lo, hi)
+    ground_samples = sample_surface(
+        ground, MATERIALS[SurfaceClass.GROUND].sample_density_per_m2, rng
+    )
+    return Scene(
+        road, terrain, Motion(0.0, 0.0, speed), objects, ground, ground_samples, lidar_height_m
+    )
