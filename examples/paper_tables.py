@@ -1,0 +1,153 @@
+"""Reproduce the paper's ablation tables: chirp configuration, RD structure, resolution.
+
+    python examples/paper_tables.py drive.zarr --out runs/paper --epochs 50
+    python examples/paper_tables.py sim.zarr --out /tmp/paper --preset tiny --epochs 4 --device cpu
+
+The dataset needs labels at 0.5, 0.4 and 0.35 m (``rdbev labels DATASET --res 0.4`` ...).
+Seven runs, each trained, predicted on the val split and evaluated with
+:func:`rdbev_data.eval.evaluate`; the A+B / full RD / 0.5 m run is shared by the three
+tables.  A run whose checkpoint already holds every epoch is reused (an interrupted one
+is resumed), so rerunning the script only does what is missing.  Prints the tables
+(Chirp configuration | AP | IoU; Variant | AP | IoU | UHR; Resolution | AP | IoU) and
+writes OUT/tables.json with every evaluation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from rdbev_data.errors import RdbevError
+
+# run name -> (chirps, rd_ablation, res_m)
+RUNS: dict[str, tuple[str, str, float]] = {
+    "ab-full-0.5": ("AB", "none", 0.5),
+    "a-full-0.5": ("A", "none", 0.5),
+    "b-full-0.5": ("B", "none", 0.5),
+    "ab-doppler-0.5": ("AB", "doppler", 0.5),
+    "ab-range-0.5": ("AB", "range", 0.5),
+    "ab-full-0.4": ("AB", "none", 0.4),
+    "ab-full-0.35": ("AB", "none", 0.35),
+}
+CHIRP_ROWS = [("A-only", "a-full-0.5"), ("B-only", "b-full-0.5"), ("A+B", "ab-full-0.5")]
+RD_ROWS = [
+    ("Full RD", "ab-full-0.5"),
+    ("Doppler-collapsed", "ab-doppler-0.5"),
+    ("Range-collapsed", "ab-range-0.5"),
+]
+RES_ROWS = [("0.5 m", "ab-full-0.5"), ("0.4 m", "ab-full-0.4"), ("0.35 m", "ab-full-0.35")]
+
+
+def _num(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"
+
+
+def table(title: str, header: Sequence[str], rows: list[list[str]]) -> str:
+    widths = [max(len(r[i]) for r in [list(header), *rows]) for i in range(len(header))]
+
+    def line(cells: Sequence[str]) -> str:
+        rest = [c.rjust(w) for c, w in zip(cells[1:], widths[1:], strict=True)]
+        return "  ".join([cells[0].ljust(widths[0]), *rest])
+
+    rule = "-" * (sum(widths) + 2 * (len(widths) - 1))
+    return "\n".join([title, rule, line(header), rule, *[line(r) for r in rows], rule])
+
+
+def run_all(args: argparse.Namespace, names: Sequence[str]) -> dict[str, Any]:
+    from rdbev_data.eval import evaluate
+    from rdbev_data.model import load_checkpoint, predict, train
+
+    out = Path(args.out)
+    results = {}
+    for name in names:
+        chirps, rd_ablation, res_m = RUNS[name]
+        run_dir = out / "runs" / name
+        resume = (run_dir / "checkpoint.pt").exists()
+        if not resume or load_checkpoint(run_dir).epoch < args.epochs:
+            print(f"== {name}: chirps {chirps}, RD {rd_ablation}, {res_m} m", file=sys.stderr)
+            train(
+                args.dataset,
+                run_dir,
+                res_m=res_m,
+                preset=args.preset,
+                chirps=chirps,
+                rd_ablation=rd_ablation,
+                epochs=args.epochs,
+                batch_size=args.batch_size,
+                lr=args.lr,
+                seed=args.seed,
+                device=args.device,
+                workers=args.workers,
+                resume=resume,
+                progress=not args.quiet,
+            )
+        preds = predict(
+            run_dir,
+            args.dataset,
+            "val",
+            out=out / "preds" / f"{name}.zarr",
+            device=args.device,
+            workers=args.workers,
+            overwrite=True,
+            progress=False,
+        )
+        results[name] = evaluate(args.dataset, preds, res_m, "val")
+    return results
+
+
+def format_tables(results: dict[str, Any]) -> str:
+    chirp = [[label, _num(results[n].ap), _num(results[n].iou)] for label, n in CHIRP_ROWS]
+    rd = [
+        [label, _num(results[n].ap), _num(results[n].iou), _num(results[n].uhr)]
+        for label, n in RD_ROWS
+    ]
+    res = [[label, _num(results[n].ap), _num(results[n].iou)] for label, n in RES_ROWS]
+    return "\n\n".join(
+        [
+            table(
+                "Chirp configuration analysis (0.5 m)",
+                ["Chirp configuration", "AP ↑", "IoU ↑"],
+                chirp,
+            ),
+            table("Effect of RD structure (0.5 m)", ["Variant", "AP ↑", "IoU ↑", "UHR ↓"], rd),
+            table("Effect of BEV resolution", ["Resolution", "AP ↑", "IoU ↑"], res),
+        ]
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("dataset", help="dataset with labels at 0.5, 0.4 and 0.35 m")
+    parser.add_argument("--out", required=True, help="folder for runs, predictions, tables.json")
+    parser.add_argument("--preset", default="default", choices=["default", "tiny"])
+    parser.add_argument("--epochs", type=int, default=50)
+    parser.add_argument("--batch-size", type=int, default=4)
+    parser.add_argument("--lr", type=float, default=1e-4)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    parser.add_argument("--workers", type=int, default=0)
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    args = parser.parse_args(argv)
+    try:
+        results = run_all(args, list(RUNS))
+    except RdbevError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    text = format_tables(results)
+    print(text)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {
+        "settings": {k: v for k, v in vars(args).items() if k != "quiet"},
+        "runs": {name: results[name].to_dict() for name in RUNS},
+    }
+    (out / "tables.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

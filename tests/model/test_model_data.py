@@ -1,0 +1,96 @@
+"""Dataset: cube layout, targets from label states, index, lazy per-worker handles."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from model_fixtures import make_dataset  # noqa: E402
+
+from rdbev_data.errors import LabelError, ModelError  # noqa: E402
+from rdbev_data.model import RdBevFrames, cube_to_input, labels_to_targets  # noqa: E402
+from rdbev_data.store import open_dataset  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_dataset(tmp_path_factory.mktemp("data") / "ds.zarr", resolutions=(0.5,))
+
+
+def test_cube_to_input_channel_order() -> None:
+    rng = np.random.default_rng(0)
+    cube = rng.integers(-3000, 3000, (2, 8, 5, 4, 2), dtype=np.int16)
+    x = cube_to_input(cube)
+    assert x.dtype == torch.float32 and tuple(x.shape) == (2, 16, 5, 4)
+    for c in range(2):
+        for rx in range(8):
+            assert np.array_equal(x[c, rx].numpy(), cube[c, rx, :, :, 0])  # re rx0..rx7
+            assert np.array_equal(x[c, 8 + rx].numpy(), cube[c, rx, :, :, 1])  # im rx0..rx7
+    with pytest.raises(ModelError, match="not \\(chirp, rx, range, doppler, 2\\)"):
+        cube_to_input(cube[..., 0])
+
+
+def test_labels_to_targets() -> None:
+    state = np.array([[0, 1], [2, 3]], np.uint8)
+    t = labels_to_targets(state)
+    assert t["target"].tolist() == [[0.0, 0.0], [0.0, 1.0]]
+    assert t["sup"].tolist() == [[False, False], [True, True]]
+    assert t["unknown"].tolist() == [[False, True], [False, False]]
+
+
+def test_frames_index_and_items(dataset: Path) -> None:
+    frames = RdBevFrames(dataset, "train", 0.5)
+    assert len(frames) == 10 and frames.sequence_ids == ["seq-a", "seq-b"]
+    assert frames.locate(0) == ("seq-a", 0) and frames.locate(5) == ("seq-a", 5)
+    assert frames.locate(6) == ("seq-b", 0) and frames.locate(9) == ("seq-b", 3)
+    assert list(frames.sequence_range("seq-b")) == [6, 7, 8, 9]
+    with pytest.raises(IndexError, match="out of range"):
+        frames.locate(10)
+    item = frames[7]
+    seq = open_dataset(dataset).sequence("seq-b")
+    assert torch.equal(item["rd"], cube_to_input(seq.cube(1)))
+    state = np.asarray(seq.labels("0.5")[1])
+    assert torch.equal(item["target"], torch.from_numpy(state == 3).float())
+    assert torch.equal(item["sup"], torch.from_numpy(state >= 2))
+    assert torch.equal(item["unknown"], torch.from_numpy(state == 1))
+    assert int(item["index"]) == 7
+    assert frames.dataset_id == open_dataset(dataset).record["dataset_id"]
+
+
+def test_no_handles_before_first_item_and_pickle(dataset: Path) -> None:
+    frames = RdBevFrames(dataset, "val", 0.5)
+    assert frames._dataset is None and frames._readers == {}
+    frames[0]
+    assert frames._dataset is not None
+    # what DataLoader workers get under spawn: no handles, reopened lazily
+    clone = pickle.loads(pickle.dumps(frames))
+    assert clone._dataset is None and clone._readers == {}
+    assert torch.equal(clone[1]["rd"], frames[1]["rd"])
+
+
+def test_workers_give_the_same_batches(dataset: Path) -> None:
+    frames = RdBevFrames(dataset, "train", 0.5)
+    plain = list(torch.utils.data.DataLoader(frames, batch_size=4))
+    forked = list(torch.utils.data.DataLoader(frames, batch_size=4, num_workers=2))
+    assert len(plain) == len(forked) == 3
+    for a, b in zip(plain, forked, strict=True):
+        assert torch.equal(a["rd"], b["rd"]) and torch.equal(a["target"], b["target"])
+
+
+def test_without_labels(dataset: Path) -> None:
+    frames = RdBevFrames(dataset, None, 0.35, labels=False)  # no labels at 0.35: fine
+    assert len(frames) == 14 and set(frames[0]) == {"rd", "index"}
+
+
+def test_errors(dataset: Path, tmp_path: Path) -> None:
+    with pytest.raises(LabelError, match="no labels at resolution '0.4'"):
+        RdBevFrames(dataset, "train", 0.4)
+    with pytest.raises(ModelError, match="split 'test' has no frames"):
+        RdBevFrames(dataset, "test", 0.5)
+    with pytest.raises(ModelError, match="resolution -1"):
+        RdBevFrames(dataset, "train", -1)
