@@ -162,8 +162,13 @@ class CubeAssembler:
             (parsed.reason == BadReason.OK) & (parsed.app_protocol == AppProtocol.DEBUG)
         )
         if rows.size:
-            fc = parsed.frame_counter[rows]
             pr = ports[rows]
+            if bool((pr != pr[0]).any()):
+                # one port after the other (arrival order kept within each), so that
+                # interleaved radars still give long runs of one frame
+                order = np.argsort(pr, kind="stable")
+                rows, pr = rows[order], pr[order]
+            fc = parsed.frame_counter[rows]
             cuts = np.flatnonzero((fc[1:] != fc[:-1]) | (pr[1:] != pr[:-1])) + 1
             bounds = np.concatenate(([0], cuts, [rows.size]))
             for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):

@@ -1,0 +1,152 @@
+"""Radar cube reassembly speed: datagrams/s, against baselines measured in this process.
+
+Builds 20 frames of the reference size (2 x 8 x 200 x 128 complex int16, datagrams of
+1,458 bytes) with the encoder, then times :class:`CubeAssembler` on them in batches of
+8,192 datagrams (what the log readers deliver).  Baselines: a plain copy of the same
+bytes (numpy memcpy, and ``bytes`` slicing per datagram) and a naive per-datagram
+Python reassembler (struct + Python CRC + bytearray), timed on a subset.
+
+    python benchmarks/bench_radar.py [--frames 20] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import struct
+import time
+
+import numpy as np
+
+from rdbev_data.radar import (
+    CubeAssembler,
+    crc16_ccitt_false,
+    encode_frame_datagrams,
+    make_datagram_batch,
+    scan_headers,
+)
+from rdbev_data.records import CubeFrame, DatagramBatch
+
+TARGET_DPS = 200_000
+
+
+def build(n_frames: int) -> tuple[list[bytes], list[CubeFrame]]:
+    rng = np.random.default_rng(0)
+    datagrams: list[bytes] = []
+    frames = []
+    counter = 0
+    for k in range(n_frames):
+        cube = rng.integers(-32768, 32768, size=(2, 8, 200, 128, 2), dtype=np.int16)
+        frame = CubeFrame(cube=cube, frame_counter=k, sensor_time=k << 32, time_ns=k * 55_555_555)
+        dgs = encode_frame_datagrams(frame, message_counter=counter)
+        counter = (counter + len(dgs)) % 65536
+        datagrams += dgs
+        frames.append(frame)
+    return datagrams, frames
+
+
+def batches(datagrams: list[bytes], size: int = 8192) -> list[DatagramBatch]:
+    return [
+        make_datagram_batch(
+            datagrams[i : i + size], np.arange(i, min(i + size, len(datagrams))) * 50_000, 55555
+        )
+        for i in range(0, len(datagrams), size)
+    ]
+
+
+def best(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def naive_assemble(datagrams: list[bytes]) -> int:
+    """Per-datagram Python: parse the transport and debug headers, check the CRC,
+    append the data bytes to the frame's bytearray in arrival order (no reordering,
+    no gap handling), decode the cube with numpy on the footer.  Returns frames."""
+    done = 0
+    buf = bytearray()
+    frame_counter = -1
+    for dg in datagrams:
+        h = dg[2]
+        (length,) = struct.unpack_from(">H", dg, 3)
+        if dg[0] != 0x7E or len(dg) < h + length:
+            continue
+        if struct.unpack_from(">H", dg, h - 2)[0] != crc16_ccitt_false(dg[: h - 2]):
+            continue
+        (_message_counter,) = struct.unpack_from(">H", dg, 10)
+        fc, flags = struct.unpack_from(">IB", dg, h)
+        if flags == 1:
+            frame_counter = fc
+            buf = bytearray(dg[h + 72 : h + length])
+        elif flags in (0, 2) and fc == frame_counter:
+            buf += dg[h + 8 : h + length]
+        elif flags == 3 and fc == frame_counter:
+            wire = np.frombuffer(bytes(buf[:1_638_400]), dtype=">i2").reshape(2, 200, 8, 128, 2)
+            wire = wire.transpose(0, 2, 1, 3, 4)
+            cube = np.empty(wire.shape, dtype=np.int16)
+            cube[..., 0] = wire[..., 1]
+            cube[..., 1] = wire[..., 0]
+            done += 1
+    return done
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=20)
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+
+    t0 = time.perf_counter()
+    datagrams, frames = build(args.frames)
+    t_encode = time.perf_counter() - t0
+    n = len(datagrams)
+    nbytes = sum(map(len, datagrams))
+    data = batches(datagrams)
+    print(
+        f"{args.frames} frames, {n} datagrams, {nbytes / 1e6:.1f} MB, batches of 8192: {len(data)}"
+    )
+    print(f"encoder: {n / t_encode:,.0f} datagrams/s (incl. random cube generation)")
+
+    def assemble() -> list[CubeFrame]:
+        assembler = CubeAssembler()
+        out = [f for b in data for f in assembler.feed(b)]
+        return out + assembler.flush()
+
+    out = assemble()  # warm-up: numba kernels load or compile
+    assert len(out) == args.frames and all(
+        np.array_equal(a.cube, b.cube) for a, b in zip(out, frames, strict=True)
+    )
+
+    t_asm = best(assemble, args.repeat)
+    t_scan = best(lambda: scan_headers(data), args.repeat)
+    t_memcpy = best(lambda: [b.data.copy() for b in data], args.repeat)
+    t_slices = best(lambda: [bytes(d) for d in datagrams], args.repeat)
+    subset = datagrams[: min(n, 2 * 1146)]
+    t_naive = best(lambda: naive_assemble(subset), 1) * n / len(subset)
+
+    rate = n / t_asm
+    print(
+        f"CubeAssembler.feed+flush : {rate:12,.0f} datagrams/s  {nbytes / t_asm / 1e6:7.0f} MB/s  "
+        f"({t_asm * 1e3 / args.frames:.2f} ms/frame)"
+    )
+    print(f"scan_headers (count only): {n / t_scan:12,.0f} datagrams/s")
+    print(
+        f"baseline numpy memcpy    : {n / t_memcpy:12,.0f} datagrams/s  -> assembly takes {t_asm / t_memcpy:5.1f}x a memcpy"
+    )
+    print(
+        f"baseline bytes() per dg  : {n / t_slices:12,.0f} datagrams/s  -> assembly takes {t_asm / t_slices:5.1f}x"
+    )
+    print(
+        f"baseline naive Python    : {n / t_naive:12,.0f} datagrams/s  -> assembly is   {t_naive / t_asm:5.1f}x faster"
+    )
+    print(
+        f"target {TARGET_DPS:,} datagrams/s per core: {'met' if rate >= TARGET_DPS else 'NOT met'} "
+        f"({rate / TARGET_DPS:.2f}x)"
+    )
+
+
+if __name__ == "__main__":
+    main()
