@@ -38,10 +38,12 @@ def cube_to_input(cube: np.ndarray) -> torch.Tensor:
     if cube.ndim != 5 or cube.shape[-1] != 2:
         raise ModelError(f"cube shape {cube.shape!r} is not (chirp, rx, range, doppler, 2)")
     c, rx, r, d, _ = cube.shape
-    src = torch.from_numpy(np.ascontiguousarray(cube)).permute(0, 4, 1, 2, 3)
-    out = torch.empty((c, 2, rx, r, d), dtype=torch.float32)
-    out.copy_(src)  # one pass: reorder and convert to float
-    return out.view(c, 2 * rx, r, d)
+    # Two plain strided casts into one float32 block: measured faster than a torch
+    # permute + copy (the re/im interleave is the innermost axis).
+    out = np.empty((c, 2, rx, r, d), dtype=np.float32)
+    out[:, 0] = cube[..., 0]
+    out[:, 1] = cube[..., 1]
+    return torch.from_numpy(out).view(c, 2 * rx, r, d)
 
 
 def labels_to_targets(state: np.ndarray) -> dict[str, torch.Tensor]:
