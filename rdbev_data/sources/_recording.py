@@ -12,7 +12,7 @@ from typing import Self
 from rdbev_data.errors import SourceError, UnsupportedFormatError
 from rdbev_data.records import DatagramBatch, RawMessage, StreamInfo
 
-from ._base import LogNotFoundError, ReaderBase, parse_max_datagrams
+from ._base import LogNotFoundError, LogReader, parse_max_datagrams
 from ._registry import detect_format, open_log
 
 __all__ = ["Recording", "open_recording"]
@@ -23,7 +23,7 @@ class Recording:
     prefixed with the file name, ``"radar.pcap:udp:55555"``), messages and batches
     come merged in time order."""
 
-    def __init__(self, sources: list[ReaderBase], ignored: list[str] | None = None) -> None:
+    def __init__(self, sources: list[LogReader], ignored: list[str] | None = None) -> None:
         if not sources:
             raise SourceError("a recording needs at least one log; none was given")
         self.sources = list(sources)
@@ -136,8 +136,8 @@ class Recording:
         self.close()
 
 
-def _folder_logs(folder: Path, strict: bool) -> tuple[list[ReaderBase], list[str]]:
-    readers: list[ReaderBase] = []
+def _folder_logs(folder: Path, strict: bool) -> tuple[list[LogReader], list[str]]:
+    readers: list[LogReader] = []
     ignored: list[str] = []
     for entry in sorted(folder.iterdir()):
         if entry.name.startswith("."):
@@ -165,7 +165,7 @@ def open_recording(paths: Sequence[str | Path] | str | Path, *, strict: bool = F
     """
     if isinstance(paths, (str, Path)):
         paths = [paths]
-    readers: list[ReaderBase] = []
+    readers: list[LogReader] = []
     ignored: list[str] = []
     for p in map(Path, paths):
         if not p.exists():

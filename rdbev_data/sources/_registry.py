@@ -6,7 +6,7 @@ from pathlib import Path
 
 from rdbev_data.errors import SourceError, UnsupportedFormatError
 
-from ._base import LogNotFoundError, ReaderBase
+from ._base import LogNotFoundError, LogReader, ReaderBase
 from ._mcap import McapLogReader
 from ._pcap import PcapReader
 from ._pcapng import PcapngReader
@@ -57,7 +57,7 @@ def detect_format(path: str | Path) -> str:
     )
 
 
-def open_log(path: str | Path, *, strict: bool = False) -> ReaderBase:
+def open_log(path: str | Path, *, strict: bool = False) -> LogReader:
     """Open one log file (or ROS 2 bag directory) with the reader of its format.
 
     ``strict=True`` raises :class:`TruncatedLogError` at a cut instead of recording it in

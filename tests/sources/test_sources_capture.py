@@ -24,6 +24,7 @@ from rdbev_data.sources import (
     PcapReader,
     TruncatedLogError,
     open_log,
+    sms_header_ok,
 )
 from rdbev_data.sources._pcap import walk_pcap_records
 from rdbev_data.sources._udp import SKIP_REASONS, udp_payloads
@@ -210,6 +211,15 @@ def test_unknown_stream_name(tmp_path: Path) -> None:
         list(reader.messages(["udp:1"]))
     with pytest.raises(ValueError, match="max_datagrams must be a positive int"):
         list(reader.datagram_batches(["udp:55555"], 0))
+
+
+def test_minimal_sms_check() -> None:
+    good = sms_datagram(40, 3)
+    assert sms_header_ok(good)
+    assert not sms_header_ok(good[:1] + b"\x02" + good[2:])  # header CRC no longer matches
+    assert not sms_header_ok(b"\x7f" + good[1:])
+    assert not sms_header_ok(good[:2] + b"\x05" + good[3:])  # header length below 12
+    assert not sms_header_ok(good[:10])
 
 
 # -- pcapng ----------------------------------------------------------------------------

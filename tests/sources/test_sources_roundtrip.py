@@ -254,15 +254,18 @@ def test_pcap_writer_roundtrip_and_framing(tmp_path: Path) -> None:
     assert set(kinds.values()) == {StreamKind.RADAR_DATAGRAMS}
 
 
-def test_mcap_opens_with_the_mcap_library(written) -> None:
+@pytest.mark.parametrize("key", ["mcap-zstd", "mcap-lz4", "mcap-none", "rosbag2-mcap"])
+def test_mcap_opens_with_the_mcap_library(tmp_path: Path, key: str) -> None:
     """What Foxglove needs: ros2msg schemas that mcap_ros2 can decode with."""
-    key, path, msgs = written
-    if not key.startswith("mcap"):
-        pytest.skip("plain MCAP only")
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    with path.open("rb") as f:
+    fmt, kw, name = FORMATS[key]
+    msgs = _messages()
+    path = tmp_path / name
+    _write(path, fmt, kw, msgs)
+    storage = next(path.glob("*.mcap")) if path.is_dir() else path
+    with storage.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         assert reader.get_header().profile == "ros2"
         decoded = list(reader.iter_decoded_messages(log_time_order=True))
