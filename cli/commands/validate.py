@@ -1,0 +1,46 @@
+"""``rdbev validate``: check a dataset against its schemas, shapes and checksums."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from rdbev_data.store import parse_storage_options, validate_dataset
+
+from .._common import echo_json, reports_errors
+
+
+@click.command(
+    "validate", epilog="Example: rdbev validate out/demo.zarr  (exit 0 when valid, 1 with problems)"
+)
+@click.argument("dataset")
+@click.option("--no-data", is_flag=True, help="Skip reading every chunk (no checksum check; fast).")
+@click.option(
+    "--json", "as_json", is_flag=True, help='Print {"valid": ..., "problems": [...]} as JSON.'
+)
+@click.option(
+    "--storage-option",
+    "storage_options",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="fsspec option for a URL dataset (repeatable), e.g. anon=true.",
+)
+@reports_errors
+def command(dataset: str, no_data: bool, as_json: bool, storage_options: tuple[str, ...]) -> None:
+    """Check the dataset DATASET (a path or URL): records against the JSON Schemas,
+    array shapes, dtypes and offsets, the index against the arrays, and every
+    chunk's crc32c checksum."""
+    problems = validate_dataset(
+        dataset, parse_storage_options(storage_options), check_data=not no_data
+    )
+    if as_json:
+        echo_json({"valid": not problems, "problems": problems})
+    elif problems:
+        click.echo(f"invalid: {dataset}: {len(problems)} problem(s)", err=True)
+        for problem in problems:
+            click.echo(f"  {problem}", err=True)
+    else:
+        checked = "records, shapes, index" + ("" if no_data else " and every checksum")
+        click.echo(f"valid: {dataset} ({checked})")
+    sys.exit(1 if problems else 0)

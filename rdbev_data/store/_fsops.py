@@ -1,0 +1,139 @@
+"""Local-filesystem steps that make writes atomic: temporary folders, renames into
+place, leftover clean-up, and consolidated metadata."""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import json
+import os
+import shutil
+import socket
+import warnings
+from pathlib import Path
+from typing import Any
+
+import zarr
+from zarr.errors import ZarrUserWarning
+from zarr.storage import LocalStore
+
+from ..errors import DatasetError, DatasetNotFoundError
+from ._layout import OLD_PREFIX, TEMP_PREFIX
+from ._remote import TempHidingStore, local_path
+
+__all__ = [
+    "consolidate",
+    "mark_owner",
+    "publish",
+    "read_node_attrs",
+    "remove_leftovers",
+    "remove_tree",
+]
+
+# A file in a temporary node's folder naming the process writing it; zarr ignores it.
+_OWNER_FILE = ".rdbev-writer.json"
+
+
+def mark_owner(folder: Path) -> None:
+    """Record in ``folder`` (a temporary node) which process is writing it."""
+    folder.mkdir(parents=True, exist_ok=True)
+    owner = {"host": socket.gethostname(), "pid": os.getpid()}
+    (folder / _OWNER_FILE).write_text(json.dumps(owner), "utf-8")
+
+
+def _owner(folder: Path) -> Any:
+    try:
+        return json.loads((folder / _OWNER_FILE).read_text("utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def read_node_attrs(folder: Path) -> dict[str, Any] | None:
+    """Attributes of the zarr node in ``folder``, or None when it has no zarr.json."""
+    try:
+        meta = json.loads((folder / "zarr.json").read_text("utf-8"))
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"{folder / 'zarr.json'}: unreadable zarr metadata ({exc})") from None
+    attrs = meta.get("attributes", {}) if isinstance(meta, dict) else {}
+    return attrs if isinstance(attrs, dict) else {}
+
+
+def _alive(owner: Any) -> bool:
+    if not isinstance(owner, dict) or owner.get("host") != socket.gethostname():
+        return False
+    pid = owner.get("pid")
+    if not isinstance(pid, int) or pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_leftovers(folder: Path, match: str = "") -> list[str]:
+    """Remove temporary nodes (``.tmp-<match>*``, ``.old-<match>*``) in ``folder`` left
+    by interrupted writers; nodes of a live writer on this host are kept.  Returns the
+    names removed."""
+    removed: list[str] = []
+    if not folder.is_dir():
+        return removed
+    for entry in sorted(folder.iterdir()):
+        if not entry.name.startswith((TEMP_PREFIX + match, OLD_PREFIX + match)):
+            continue
+        if _alive(_owner(entry)):
+            continue
+        shutil.rmtree(entry, ignore_errors=True)
+        removed.append(entry.name)
+    return removed
+
+
+def publish(tmp: Path, final: Path, *, replace: bool) -> None:
+    """Rename the finished node ``tmp`` to ``final``.
+
+    With ``replace`` an existing ``final`` is first renamed aside, then removed, so
+    readers see either the old node or the new one, never a mix.  Without it an
+    existing ``final`` is a :class:`DatasetError`.
+    """
+    old: Path | None = None
+    if final.exists():
+        if not replace:
+            raise DatasetError(f"{final} already exists; not replacing it")
+        old = final.with_name(f"{OLD_PREFIX}{final.name}-{os.getpid()}")
+        if old.exists():
+            shutil.rmtree(old)
+        os.rename(final, old)
+    try:
+        os.rename(tmp, final)
+    except OSError as exc:
+        if old is not None:
+            os.rename(old, final)
+        if exc.errno in (errno.EEXIST, errno.ENOTEMPTY):
+            raise DatasetError(f"{final} was written by another process meanwhile") from None
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+    (final / _OWNER_FILE).unlink(missing_ok=True)
+
+
+def consolidate(location: str | Path) -> None:
+    """Rewrite the consolidated metadata of a local dataset (after labels were added),
+    leaving out nodes still being written, so remote readers see every finished node."""
+    path = local_path(location, "consolidate")
+    if not (path / "zarr.json").is_file():
+        raise DatasetNotFoundError(
+            f"no dataset at {str(path)!r} (no zarr.json there): check the path"
+        )
+    store = TempHidingStore(LocalStore(path))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ZarrUserWarning)
+        zarr.consolidate_metadata(store, zarr_format=3)
+
+
+def remove_tree(path: Path) -> None:
+    with contextlib.suppress(FileNotFoundError):
+        shutil.rmtree(path)

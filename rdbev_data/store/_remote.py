@@ -1,0 +1,275 @@
+"""Where a dataset lives: a local folder or a URL read through fsspec.
+
+A :class:`StoreHandle` names a dataset location and opens the zarr store for the
+current process on first use.  It holds no open file or connection until then and
+reopens after a fork (DataLoader workers) or unpickling, because an aiohttp session
+made in one process must not be used in another.
+
+Remote datasets are opened from their consolidated metadata, so opening costs two
+small requests (a range probe and the root ``zarr.json``) plus one for
+``index.parquet``.  Shards are read with HTTP range requests; a server that ignores
+ranges (``python -m http.server`` does) is detected by the probe and served by
+fetching whole shard files, keeping the last two in memory.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import warnings
+from collections import OrderedDict
+from collections.abc import AsyncIterator, Iterable
+from pathlib import Path
+from typing import Any
+
+import zarr
+from zarr.abc.store import ByteRequest, OffsetByteRequest, RangeByteRequest, SuffixByteRequest
+from zarr.core.buffer import Buffer, BufferPrototype
+from zarr.errors import ZarrUserWarning
+from zarr.storage import FsspecStore, LocalStore, WrapperStore
+
+from ..errors import DatasetError, DatasetNotFoundError
+from ._layout import OLD_PREFIX, TEMP_PREFIX
+
+__all__ = [
+    "StoreHandle",
+    "TempHidingStore",
+    "is_url",
+    "local_path",
+    "parse_storage_options",
+]
+
+log = logging.getLogger("rdbev_data.store")
+
+_CACHED_OBJECTS = 2
+
+
+def is_url(location: str | Path) -> bool:
+    """True for ``scheme://...`` locations other than ``file://``."""
+    text = str(location)
+    return "://" in text and not text.startswith("file://")
+
+
+def local_path(location: str | Path, action: str) -> Path:
+    """The local folder of ``location``; URLs are refused for ``action`` (e.g. "write")."""
+    if is_url(location):
+        raise DatasetError(
+            f"cannot {action} {str(location)!r}: only local datasets can be written; "
+            "write locally, then upload the folder"
+        )
+    text = str(location)
+    if text.startswith("file://"):
+        text = text[len("file://") :]
+    return Path(text).expanduser()
+
+
+def parse_storage_options(pairs: Iterable[str]) -> dict[str, Any]:
+    """``["anon=true", "client_kwargs={...}"]`` -> fsspec storage options.
+
+    Each value is read as JSON when it parses (numbers, true/false, objects), else as text.
+    """
+    options: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise DatasetError(f"storage option {pair!r} is not KEY=VALUE, e.g. anon=true")
+        try:
+            options[key] = json.loads(value)
+        except json.JSONDecodeError:
+            options[key] = value
+    return options
+
+
+class StoreHandle:
+    """A dataset location; opens its store lazily, once per process."""
+
+    def __init__(self, location: str | Path, storage_options: dict[str, Any] | None = None) -> None:
+        self.is_remote = is_url(location)
+        self.storage_options = dict(storage_options or {})
+        if self.is_remote:
+            self.location = str(location).rstrip("/")
+        else:
+            self.location = str(local_path(location, "read"))
+            if self.storage_options:
+                raise DatasetError(
+                    f"storage options {sorted(self.storage_options)!r} given for the local "
+                    f"path {self.location!r}; they apply to URLs only"
+                )
+        self._pid = -1
+        self._store: Any = None
+        self._root: zarr.Group | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {
+            "is_remote": self.is_remote,
+            "location": self.location,
+            "storage_options": self.storage_options,
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._pid, self._store, self._root = -1, None, None
+
+    def _fresh(self) -> bool:
+        return self._pid == os.getpid()
+
+    def store(self) -> Any:
+        """The zarr store for this process (read-only)."""
+        if not self._fresh() or self._store is None:
+            self._pid = os.getpid()
+            self._root = None
+            self._store = self._open_remote() if self.is_remote else self._open_local()
+        return self._store
+
+    def root(self) -> zarr.Group:
+        """The root group; remote ones from their consolidated metadata."""
+        store = self.store()
+        if self._root is None:
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", ZarrUserWarning)
+                    self._root = zarr.open_group(
+                        store,
+                        mode="r",
+                        zarr_format=3,
+                        use_consolidated=self.is_remote,
+                    )
+            except (FileNotFoundError, zarr.errors.NodeNotFoundError):
+                raise DatasetNotFoundError(
+                    f"no dataset at {self.location!r} (no zarr.json there): check the path"
+                ) from None
+            except ValueError as exc:
+                raise DatasetError(
+                    f"{self.location!r} is not a readable rdbev dataset ({exc}); "
+                    "if it is remote, its consolidated metadata may be missing: run "
+                    "rdbev_data.store.consolidate() on the original"
+                ) from None
+        return self._root
+
+    def read_bytes(self, key: str) -> bytes | None:
+        """Whole object ``key`` (e.g. "index.parquet"), or None when absent."""
+        if not self.is_remote:
+            try:
+                return (Path(self.location) / key).read_bytes()
+            except FileNotFoundError:
+                return None
+        fs, path = self._fsspec()
+        try:
+            data: bytes = fs.cat_file(f"{path}/{key}")
+        except FileNotFoundError:
+            return None
+        return data
+
+    def _open_local(self) -> LocalStore:
+        root = Path(self.location)
+        if not (root / "zarr.json").is_file():
+            raise DatasetNotFoundError(
+                f"no dataset at {self.location!r}"
+                + (" (the folder has no zarr.json)" if root.is_dir() else "")
+                + ": check the path"
+            )
+        return LocalStore(root, read_only=True)
+
+    def _fsspec(self) -> tuple[Any, str]:
+        import fsspec
+
+        try:
+            fs, path = fsspec.core.url_to_fs(self.location, **self.storage_options)
+        except ImportError as exc:
+            raise DatasetError(
+                f"cannot read {self.location!r}: {exc}; install the fsspec back-end for "
+                "this protocol (s3fs for s3://, gcsfs for gs://)"
+            ) from None
+        except ValueError as exc:
+            raise DatasetError(f"cannot read {self.location!r}: {exc}") from None
+        return fs, str(path).rstrip("/")
+
+    def _open_remote(self) -> Any:
+        fs, path = self._fsspec()
+        try:
+            probe = fs.cat_file(f"{path}/zarr.json", start=0, end=1)
+        except FileNotFoundError:
+            raise DatasetNotFoundError(
+                f"no dataset at {self.location!r} (no zarr.json there): check the URL"
+            ) from None
+        except OSError as exc:
+            raise DatasetError(f"cannot read {self.location!r}: {exc}") from None
+        try:
+            store = FsspecStore.from_url(
+                self.location, storage_options=self.storage_options or None, read_only=True
+            )
+        except (ImportError, ValueError, TypeError) as exc:
+            raise DatasetError(
+                f"cannot open {self.location!r} as a zarr store: {exc}; install the "
+                "fsspec back-end for this protocol (its async variant)"
+            ) from None
+        if len(probe) != 1:
+            log.warning(
+                "%s: the server ignores HTTP range requests; reading whole shard files",
+                self.location,
+            )
+            return WholeObjectStore(store)
+        return store
+
+
+class WholeObjectStore(WrapperStore[Any]):
+    """Serves byte-range reads from whole objects, for servers without range support."""
+
+    def __init__(self, store: Any) -> None:
+        super().__init__(store)
+        self._cache: OrderedDict[str, Buffer] = OrderedDict()
+
+    async def get(
+        self, key: str, prototype: BufferPrototype, byte_range: ByteRequest | None = None
+    ) -> Buffer | None:
+        if byte_range is None:
+            return await self._store.get(key, prototype)
+        whole = self._cache.get(key)
+        if whole is None:
+            whole = await self._store.get(key, prototype)
+            if whole is None:
+                return None
+            self._cache[key] = whole
+            while len(self._cache) > _CACHED_OBJECTS:
+                self._cache.popitem(last=False)
+        self._cache.move_to_end(key)
+        data = whole.to_bytes()
+        if isinstance(byte_range, RangeByteRequest):
+            part = data[byte_range.start : byte_range.end]
+        elif isinstance(byte_range, OffsetByteRequest):
+            part = data[byte_range.offset :]
+        elif isinstance(byte_range, SuffixByteRequest):
+            part = data[len(data) - byte_range.suffix :]
+        else:  # pragma: no cover - zarr defines only the three kinds
+            raise TypeError(f"unknown byte range {byte_range!r}")
+        return prototype.buffer.from_bytes(part)
+
+    async def get_partial_values(
+        self, prototype: BufferPrototype, key_ranges: Iterable[tuple[str, ByteRequest | None]]
+    ) -> list[Buffer | None]:
+        return [await self.get(key, prototype, byte_range) for key, byte_range in key_ranges]
+
+
+def _hidden(name: str) -> bool:
+    return name.startswith((TEMP_PREFIX, OLD_PREFIX))
+
+
+class TempHidingStore(WrapperStore[Any]):
+    """Hides nodes being written (``.tmp-*``, ``.old-*``) from listings, so that
+    consolidated metadata never records a half-written sequence or label set."""
+
+    async def list_dir(self, prefix: str) -> AsyncIterator[str]:
+        async for name in self._store.list_dir(prefix):
+            if not _hidden(name):
+                yield name
+
+    async def list_prefix(self, prefix: str) -> AsyncIterator[str]:
+        async for key in self._store.list_prefix(prefix):
+            if not any(_hidden(part) for part in key.split("/")):
+                yield key
+
+    async def list(self) -> AsyncIterator[str]:
+        async for key in self._store.list():
+            if not any(_hidden(part) for part in key.split("/")):
+                yield key
