@@ -16,7 +16,7 @@ datagrams are placed in arrival order.
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,10 +40,11 @@ from ._headers import (
 from ._kernels import fill_ranges, scatter_copy
 from ._stats import AssemblyStats
 
-__all__ = ["CubeAssembler", "scan_headers"]
+__all__ = ["MAX_CUBE_BYTES", "CubeAssembler", "scan_headers"]
 
 _U32 = 0xFFFFFFFF
-_LATE_FRAMES = 64  # a frame counter this far behind the newest is a late datagram, not a reset
+MAX_CUBE_BYTES = 256 * 2**20  # larger cube headers are bad headers (reference cube: 1.6 MB)
+_RECENT_FRAMES = 128  # finished frame counters remembered per port, to spot late datagrams
 _LOST_LIMIT = 1024  # forward jumps beyond this are counted as resets, not lost frames
 _START_HEADERS = DEBUG_HEADER_SIZE + PORT_HEADER_SIZE + CUBE_HEADER_SIZE
 _FOOTER_HEADERS = DEBUG_HEADER_SIZE + PORT_HEADER_SIZE
@@ -104,6 +105,26 @@ class _Plan:
     duplicates: int = 0
 
 
+class _Recent:
+    """The last :data:`_RECENT_FRAMES` finished frame counters of a port (a set with
+    first-in first-out eviction)."""
+
+    def __init__(self) -> None:
+        self._order: deque[int] = deque()
+        self._members: set[int] = set()
+
+    def add(self, fc: int) -> None:
+        if fc in self._members:
+            return
+        self._order.append(fc)
+        self._members.add(fc)
+        if len(self._order) > _RECENT_FRAMES:
+            self._members.discard(self._order.popleft())
+
+    def __contains__(self, fc: object) -> bool:
+        return fc in self._members
+
+
 def _exclusive_cumsum(values: np.ndarray, first: int) -> np.ndarray:
     out = np.empty_like(values)
     if values.size:
@@ -124,7 +145,9 @@ class CubeAssembler:
     the missing elements set to 32767 + 32767j, ``complete=False`` and
     ``missing_fraction``.  A frame stays open until a frame counter more than
     ``reorder_window_frames`` ahead starts on its port, so reordering across a frame
-    boundary is tolerated.  With ``decode_cubes=False`` only the counters are kept
+    boundary is tolerated.  A cube header announcing more than ``max_cube_bytes`` is a
+    bad header (there is no payload CRC; this bounds what garbage can allocate).
+    With ``decode_cubes=False`` only the counters are kept
     (``feed`` returns nothing): see :func:`scan_headers`.
     """
 
@@ -134,9 +157,13 @@ class CubeAssembler:
         *,
         reorder_window_frames: int = 1,
         decode_cubes: bool = True,
+        max_cube_bytes: int = MAX_CUBE_BYTES,
     ) -> None:
         if reorder_window_frames < 0:
             raise ValueError(f"reorder_window_frames {reorder_window_frames!r} must be >= 0")
+        if max_cube_bytes <= 0:
+            raise ValueError(f"max_cube_bytes {max_cube_bytes!r} must be > 0")
+        self.max_cube_bytes = max_cube_bytes
         self.keep_incomplete = keep_incomplete
         self.reorder_window_frames = reorder_window_frames
         self.decode_cubes = decode_cubes
@@ -144,6 +171,7 @@ class CubeAssembler:
         self._open: dict[tuple[int, int], _Frame] = {}
         self._queues: dict[int, deque[_Frame]] = {}
         self._newest: dict[int, int] = {}
+        self._recent: dict[int, _Recent] = {}  # frame counters finished lately, per port
         self._seq = 0
         self._scratch = np.empty(0, dtype=np.uint8)  # raw cube bytes, reused between frames
 
@@ -214,7 +242,8 @@ class CubeAssembler:
     ) -> None:
         frame = self._open.get((port, frame_counter))
         if frame is None:
-            if not self._accept_new(port, frame_counter):
+            has_start = bool((p.debug_flags[rows] == DebugFlag.START).any())
+            if not self._accept_new(port, frame_counter, has_start):
                 self.stats.port(port).late_datagrams += int(rows.size)
                 return
             frame = _Frame(port, frame_counter)
@@ -254,7 +283,13 @@ class CubeAssembler:
                 self._finish(frame, plan)
 
     @staticmethod
-    def _note_edge(frame: _Frame, old: _Edge | None, new: _Edge, data: np.ndarray, read) -> _Edge:  # type: ignore[no-untyped-def]
+    def _note_edge(
+        frame: _Frame,
+        old: _Edge | None,
+        new: _Edge,
+        data: np.ndarray,
+        read: Callable[[_Edge, np.ndarray], None],
+    ) -> _Edge:
         if old is not None:
             if old.counter != new.counter:
                 frame.jump = True
@@ -264,17 +299,21 @@ class CubeAssembler:
         read(new, data)
         return new
 
-    def _accept_new(self, port: int, fc: int) -> bool:
-        """Whether a datagram of frame ``fc`` (not open) opens a frame, or is late."""
+    def _accept_new(self, port: int, fc: int, has_start: bool) -> bool:
+        """Whether datagrams of frame ``fc`` (not open) open a frame, or are late.
+
+        Ahead of the newest frame counter of the port: a new frame (older open frames
+        beyond the reorder window are finished).  A counter finished recently, or
+        behind without a start-of-frame datagram: late.  Behind with a start of frame:
+        the sensor restarted its counter (open frames are finished).
+        """
         newest = self._newest.get(port)
         stats = self.stats.port(port)
         if newest is None:
             self._newest[port] = fc
             return True
         ahead = (fc - newest) & _U32
-        if ahead == 0:
-            return False
-        if ahead < 1 << 31:
+        if ahead != 0 and ahead < 1 << 31:
             if ahead > _LOST_LIMIT:
                 stats.frame_counter_resets += 1
             elif ahead > 1:
@@ -284,11 +323,12 @@ class CubeAssembler:
                 if ((fc - frame.frame_counter) & _U32) > self.reorder_window_frames:
                     self._finish(frame)
             return True
-        if ((newest - fc) & _U32) <= _LATE_FRAMES:
+        if not has_start or fc in self._recent.get(port, ()):
             return False
         stats.frame_counter_resets += 1
         for frame in [f for f in self._open.values() if f.port == port]:
             self._finish(frame)
+        self._recent.pop(port, None)
         self._newest[port] = fc
         return True
 
@@ -298,9 +338,11 @@ class CubeAssembler:
             return _Plan("missing_start")
         if start.problem is not None or (footer is not None and footer.problem is not None):
             return _Plan("bad_header")
+        assert start.cube_header is not None
+        if start.cube_header.volume_bytes > self.max_cube_bytes:
+            return _Plan("bad_header")  # a corrupted header must not allocate terabytes
         if f.jump:
             return _Plan("counter_jump")
-        assert start.cube_header is not None
         chunks = f.chunks
         cnt = np.concatenate([c.counter for c in chunks])
         dfl = np.concatenate([c.dflag for c in chunks])
@@ -371,6 +413,7 @@ class CubeAssembler:
     def _finish(self, f: _Frame, plan: _Plan | None = None) -> None:
         f.done = True
         del self._open[(f.port, f.frame_counter)]
+        self._recent.setdefault(f.port, _Recent()).add(f.frame_counter)
         if plan is None:
             plan = self._plan(f)
         stats = self.stats.port(f.port)

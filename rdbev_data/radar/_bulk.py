@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import DecodeError
 from ..records import DatagramBatch
 from ._crc import crc16_batch
 from ._headers import (
@@ -109,10 +110,22 @@ def parse_datagrams(data: np.ndarray, offsets: np.ndarray) -> ParsedDatagrams:
 
     Checks, in order: start byte, minimal length, header length against the flags,
     length against H + L, header CRC; then for app 5 a debug header (8 bytes, flags
-    0..3) and for unsegmented app 8 a port header.  Never raises on content.
+    0..3) and for unsegmented app 8 a port header.  Never raises on content; raises
+    :class:`DecodeError` when ``offsets`` do not index ``data``.
     """
     data = np.ascontiguousarray(data, dtype=np.uint8).reshape(-1)
     offsets = np.asarray(offsets, dtype=np.int64)
+    if (
+        offsets.ndim != 1
+        or offsets.size == 0
+        or offsets[0] < 0
+        or offsets[-1] > data.size
+        or bool((offsets[1:] < offsets[:-1]).any())
+    ):
+        raise DecodeError(
+            f"datagram batch offsets {offsets[:3].tolist()!r}...{offsets[-3:].tolist()!r} do not "
+            f"index a {data.size}-byte buffer (need n + 1 non-decreasing offsets in [0, size])"
+        )
     starts = offsets[:-1]
     lengths = offsets[1:] - starts
     hdr = _gather(data, starts, lengths, _FIXED)

@@ -350,6 +350,34 @@ def test_frame_counter_gaps_and_resets():
     assert s.frames_lost == 2 and s.frame_counter_resets == 1 and s.frames_complete == 5
 
 
+def test_restart_whose_first_start_was_lost():
+    frames = [make_frame(seed=k, frame_counter=fc) for k, fc in enumerate([100, 101, 0, 1])]
+    per_frame = stream(frames, datagram_size=120)
+    lost_start = per_frame[2].pop(0)
+    assert lost_start
+    out, s = run(flat(per_frame))
+    assert [f.frame_counter for f in out] == [100, 101, 1]
+    assert s.late_datagrams == len(per_frame[2]) and s.frame_counter_resets == 1
+
+
+def test_stray_old_datagram_is_late_not_a_reset():
+    frames, per_frame = frames_stream(n=3)
+    stray = make_frame(seed=9, frame_counter=2)
+    stray_dgs = encode_frame_datagrams(stray, datagram_size=100)
+    dgs = flat(per_frame[:2]) + [stray_dgs[2]] + per_frame[2]
+    out, s = run(dgs)
+    assert [f.frame_counter for f in out] == [10, 11, 12]
+    assert s.late_datagrams == 1 and s.frame_counter_resets == 0 and s.frames_incomplete == 0
+
+
+def test_late_copy_of_a_finished_start_is_late():
+    frames, per_frame = frames_stream(n=3)
+    dgs = flat(per_frame[:2]) + [per_frame[0][0]] + per_frame[2]
+    out, s = run(dgs)
+    assert [f.frame_counter for f in out] == [10, 11, 12]
+    assert s.late_datagrams == 1 and s.frame_counter_resets == 0
+
+
 def test_frame_counter_wraps():
     frames = [make_frame(seed=k, frame_counter=fc) for k, fc in enumerate([2**32 - 1, 0, 1])]
     dgs = [d for f in stream(frames, datagram_size=120) for d in f]
