@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -59,6 +60,23 @@ def window_from_list(items: list[tuple[int, int, bytes | memoryview]]) -> Messag
 class MessageReaderBase(ReaderBase):
     """Base of bag/MCAP readers; subclasses implement ``_scan`` and one of
     :meth:`_iter_raw` / :meth:`_windows` (each has a default built on the other)."""
+
+    def __init__(self, path: str | Path, *, strict: bool = False) -> None:
+        super().__init__(path, strict=strict)
+        self._malformed: set[tuple[str, int, int]] = set()
+
+    def _count_malformed(self, info: StreamInfo, time_ns: np.ndarray, why: str) -> None:
+        """Count unparseable messages once each (by stream, time and occurrence),
+        however many passes meet them."""
+        seen: dict[int, int] = {}
+        for t in time_ns.tolist():
+            seen[t] = seen.get(t, 0) + 1
+            self._malformed.add((info.name, t, seen[t]))
+        self.skipped["malformed_message"] = len(self._malformed)
+        self._warn(
+            f"{str(self.path)!r}: {info.msgtype!r} messages on {info.name!r} could not be "
+            f"parsed ({why}) and were skipped; skipped['malformed_message'] counts them"
+        )
 
     def _iter_raw(self, names: list[str]) -> Iterator[tuple[int, int, bytes | memoryview]]:
         for w in self._windows(names):
@@ -139,13 +157,8 @@ class MessageReaderBase(ReaderBase):
                 info.msgtype == PACKETS,
                 info.serialization == "ros1",
             )
-            bad = int((~ok).sum())
-            if bad:
-                self._count_skip("malformed_packet_message", bad)
-                self._warn(
-                    f"{str(self.path)!r}: {bad} {info.msgtype!r} messages on {info.name!r} "
-                    "could not be parsed and were skipped"
-                )
+            if not ok.all():
+                self._count_malformed(info, w.time_ns[sel][~ok], "fields run past the message end")
             buf, time_ns = w.buf, w.time_ns[sel][index]
         else:
             buf, pay_off, pay_len, port, stamp, time_ns = self._generic(info, w, sel, payload_field)
@@ -168,10 +181,17 @@ class MessageReaderBase(ReaderBase):
         payloads: list[bytes] = []
         ports: list[int] = []
         stamps: list[int] = []
-        for i in sel:
+        kept: list[int] = []
+        bad: list[int] = []
+        for i in sel.tolist():
             a = int(w.off[i])
             data = w.buf[a : a + int(w.length[i])].tobytes()
-            msg = deserialize(info.msgtype, convert(data) if convert else data)
+            try:
+                msg = deserialize(info.msgtype, convert(data) if convert else data)
+            except DecodeError:
+                bad.append(i)
+                continue
+            kept.append(i)
             value = getattr(msg, payload_field, None)
             if value is None:
                 fields = sorted(getattr(msg, "__dataclass_fields__", {}))
@@ -184,6 +204,8 @@ class MessageReaderBase(ReaderBase):
             header = getattr(msg, "header", None)
             stamp = getattr(header, "stamp", None)
             stamps.append(stamp.sec * 1_000_000_000 + stamp.nanosec if stamp is not None else -1)
+        if bad:
+            self._count_malformed(info, w.time_ns[bad], "the deserializer refused them")
         win = window_from_list([(0, 0, p) for p in payloads])
         return (
             win.buf,
@@ -191,5 +213,5 @@ class MessageReaderBase(ReaderBase):
             win.length,
             np.array(ports, np.int32),
             np.array(stamps, np.int64),
-            w.time_ns[sel],
+            w.time_ns[np.array(kept, np.int64)],
         )

@@ -298,3 +298,22 @@ def test_logwriter_mcap_many_chunks_reads_back(tmp_path: Path) -> None:
     reader = open_log(path)
     assert reader.streams()[0].count == 4000
     assert sum(len(b) for b in reader.datagram_batches(["/radar"])) == 4000
+
+
+def test_malformed_packet_messages_are_counted_once(tmp_path: Path) -> None:
+    msgs = _packet_messages(10)
+    broken = [
+        (t, cdr[: len(cdr) // 2]) if i in (2, 7) else (t, cdr) for i, (t, cdr) in enumerate(msgs)
+    ]
+    path = tmp_path / "x.mcap"
+    _write_mcap(path, broken)
+    reader = open_log(path)
+    for _ in range(2):
+        assert sum(len(b) for b in reader.datagram_batches(["/radar"])) == 8
+        assert reader.skipped == {"malformed_message": 2}
+    assert "could not be parsed (fields run past the message end)" in reader.warnings[0]
+    reader = open_log(path)
+    (batch,) = reader.datagram_batches(["/radar"], payload_field="sender_ip")
+    assert len(batch) == 8 and reader.skipped == {"malformed_message": 2}
+    assert "the deserializer refused them" in reader.warnings[0]
+    assert batch.time_ns.tolist() == [t for i, (t, _) in enumerate(msgs) if i not in (2, 7)]
