@@ -19,6 +19,7 @@ import numpy as np
 
 from ..config import GridSpec, RadarConfig
 from ..errors import EvalError
+from ..labels import radar_polar_grid
 
 __all__ = [
     "BANDS_VERSION",
@@ -82,19 +83,12 @@ def cell_polar(grid: GridSpec, radar: RadarConfig) -> tuple[np.ndarray, np.ndarr
 
     Returns ``(range_m, azimuth_deg)``, each float64 (H, W): ``range_m`` the 2-D distance
     from the radar origin (``radar.x_m``, ``radar.y_m`` in the LiDAR frame) to the cell
-    centre, ``azimuth_deg`` the bearing of the centre relative to the radar boresight
-    (``radar.yaw_deg``), in (-180, 180], positive to the left.  Row i's centre is at
-    x = x_min + (i + 0.5) res, column j's at y = y_min + (j + 0.5) res.
+    centre, ``azimuth_deg`` the bearing relative to the radar boresight (``yaw_deg``) in
+    (-180, 180], positive to the left.  This is the labels' geometry
+    (:func:`rdbev_data.labels.radar_polar_grid`, which also defines the HFOV), so the
+    bands and the HFOV mask cannot disagree.
     """
-    x_m = grid.x_min_m + (np.arange(grid.height) + 0.5) * grid.res_m
-    y_m = grid.y_min_m + (np.arange(grid.width) + 0.5) * grid.res_m
-    dx = x_m[:, None] - radar.x_m
-    dy = y_m[None, :] - radar.y_m
-    range_m = np.hypot(dx, dy)
-    bearing = np.degrees(np.arctan2(dy, dx)) - radar.yaw_deg
-    azimuth_deg = (bearing + 180.0) % 360.0 - 180.0
-    azimuth_deg = np.where(azimuth_deg == -180.0, 180.0, azimuth_deg)
-    return range_m, azimuth_deg
+    return radar_polar_grid(grid, radar)
 
 
 def band_bits(range_m: np.ndarray, azimuth_deg: np.ndarray, bands: Sequence[Band]) -> np.ndarray:

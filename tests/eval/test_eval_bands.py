@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 import pytest
 
@@ -11,6 +9,7 @@ from rdbev_data.config import GridSpec, RadarConfig
 from rdbev_data.errors import EvalError
 from rdbev_data.eval import PAPER_BANDS, Band, cell_polar
 from rdbev_data.eval.bands import band_bits
+from rdbev_data.labels import hfov_mask
 
 
 def test_cell_polar_by_hand() -> None:
@@ -42,16 +41,17 @@ def test_yaw_rotates_azimuth() -> None:
     np.testing.assert_allclose(((a0 - 10.0 + 180.0) % 360.0) - 180.0, a1, atol=1e-9)
 
 
-def test_matches_labels_radar_polar_grid() -> None:
-    labels = importlib.import_module("rdbev_data.labels")
-    if not hasattr(labels, "radar_polar_grid"):
-        pytest.skip("rdbev_data.labels does not export radar_polar_grid yet")
-    grid = GridSpec(res_m=0.5)
-    radar = RadarConfig(x_m=1.2, y_m=0.3, yaw_deg=3.0)
-    for mine, theirs in zip(
-        cell_polar(grid, radar), labels.radar_polar_grid(grid, radar), strict=True
-    ):
-        np.testing.assert_allclose(mine, theirs, atol=1e-9)
+@pytest.mark.parametrize("radar", [RadarConfig(), RadarConfig(x_m=1.2, y_m=0.3, yaw_deg=7.0)])
+def test_azimuth_bands_partition_the_hfov(radar: RadarConfig) -> None:
+    # Every HFOV cell (the labels' mask) lies in exactly one azimuth band, none outside.
+    grid = GridSpec(res_m=0.35)
+    bits = band_bits(*cell_polar(grid, radar), PAPER_BANDS)
+    az_bits = sum(1 << i for i, b in enumerate(PAPER_BANDS) if b.quantity == "azimuth_deg")
+    in_az = bits & az_bits
+    hfov = hfov_mask(grid, radar)
+    assert hfov.sum() > 1000
+    assert np.all(np.isin(in_az[hfov], [1 << 3, 1 << 4]))
+    assert np.all(in_az[~hfov] == 0)
 
 
 def test_band_membership() -> None:
