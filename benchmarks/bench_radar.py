@@ -53,15 +53,6 @@ def batches(datagrams: list[bytes], size: int = 8192) -> list[DatagramBatch]:
     ]
 
 
-def best(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
-
-
 def naive_assemble(datagrams: list[bytes]) -> int:
     """Per-datagram Python: parse the transport and debug headers, check the CRC,
     append the data bytes to the frame's bytearray in arrival order (no reordering,
@@ -96,7 +87,7 @@ def naive_assemble(datagrams: list[bytes]) -> int:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=20)
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
 
     t0 = time.perf_counter()
@@ -120,12 +111,23 @@ def main() -> None:
         np.array_equal(a.cube, b.cube) for a, b in zip(out, frames, strict=True)
     )
 
-    t_asm = best(assemble, args.repeat)
-    t_scan = best(lambda: scan_headers(data), args.repeat)
-    t_memcpy = best(lambda: [b.data.copy() for b in data], args.repeat)
-    t_slices = best(lambda: [bytes(d) for d in datagrams], args.repeat)
     subset = datagrams[: min(n, 2 * 1146)]
-    t_naive = best(lambda: naive_assemble(subset), 1) * n / len(subset)
+    jobs = {
+        "assemble": assemble,
+        "scan": lambda: scan_headers(data),
+        "memcpy": lambda: [b.data.copy() for b in data],
+        "slices": lambda: [bytes(d) for d in datagrams],
+        "naive": lambda: naive_assemble(subset),
+    }
+    # interleaved repeats, best of each: load changes on a shared machine hit all alike
+    times = {name: float("inf") for name in jobs}
+    for _ in range(args.repeat):
+        for name, job in jobs.items():
+            t0 = time.perf_counter()
+            job()
+            times[name] = min(times[name], time.perf_counter() - t0)
+    t_asm, t_scan, t_memcpy, t_slices = (times[k] for k in ("assemble", "scan", "memcpy", "slices"))
+    t_naive = times["naive"] * n / len(subset)
 
     rate = n / t_asm
     print(

@@ -10,7 +10,12 @@ a datagram's bytes start where the ones of the counters before it end.  Reordere
 duplicated datagrams are therefore harmless.  After a lost datagram, later bytes are
 placed only when every full data datagram of the frame has the same size (all known
 streams); otherwise only the bytes before the gap are kept.  Without message counters
-datagrams are placed in arrival order.
+datagrams are placed in arrival order (and duplicates cannot be recognised).
+
+Frame counters, per UDP port: a counter ahead of the newest opens a frame; one behind
+it is late (counted, ignored) unless it is a start of frame not finished recently,
+which means the sensor restarted its counter.  A frame's datagrams are kept (by
+reference to their batch buffer) only until the frame is finished.
 """
 
 from __future__ import annotations

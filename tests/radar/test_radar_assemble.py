@@ -405,3 +405,33 @@ def test_encoder_frames_round_trip_through_reference_assembly_twice():
     one = encode_frame_datagrams(frame, message_counter=3)
     two = encode_frame_datagrams(frame, message_counter=3)
     assert one == two
+
+
+def test_keep_incomplete_in_fallback_order():
+    frames, per_frame = frames_stream(shape=(2, 3, 5, 4))
+    per_frame[1][0] = _bad_start(per_frame, {"chirp_stride": 0})
+    lost = per_frame[1].pop(2)
+    out, s = run(flat(per_frame), keep_incomplete=True)
+    got, want = out[1], frames[1]
+    assert got.provenance == "fallback-order" and not got.complete
+    first = len(payload_of(per_frame[1][0])) - 72
+    lo = first + len(payload_of(per_frame[1][1])) - 8
+    hi = lo + len(payload_of(lost)) - 8
+    wire = np.arange(2 * 5 * 3 * 4).reshape(2, 5, 3, 4).transpose(0, 2, 1, 3)
+    gone = (wire * 4 + 4 > lo) & (wire * 4 < hi)
+    assert (got.cube[gone] == MISSING_VALUE).all()
+    assert np.array_equal(got.cube[~gone], want.cube[~gone])
+    assert got.missing_fraction == pytest.approx(gone.mean())
+
+
+def test_strides_consistent():
+    from rdbev_data.radar import strides_consistent
+
+    std = CubeHeader(0, 2, 4 * 4 * 3, 4, 4 * 4, 4 * 4 * 3 * 5, 5, 0, 4, 3, 2)
+    assert strides_consistent(std)
+    assert strides_consistent(CubeHeader(2, 0, 16, 4, 80, 240, 5, 0, 4, 3, 2))  # other order
+    assert not strides_consistent(CubeHeader(0, 0, 48, 4, 16, 240, 5, 0, 4, 3, 2))  # offsets
+    assert not strides_consistent(CubeHeader(0, 2, 48, 4, 16, 999, 5, 0, 4, 3, 2))  # chirp
+    assert not strides_consistent(CubeHeader(0, 2, 48, 4, 16, 240, 5, 0, 4, 3, 2, element_size=8))
+    # the stride of a size-1 axis is never used
+    assert strides_consistent(CubeHeader(0, 2, 48, 4, 16, -7, 5, 0, 4, 3, 1))
