@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 from rdbev_data.eval import SPLITS, evaluate, format_report
-from rdbev_data.eval.evaluate import open_dataset_arg
+from rdbev_data.eval.evaluation import open_dataset_arg
 from rdbev_data.store import parse_storage_options
 
 from .._common import echo_json, reports_errors

@@ -15,7 +15,8 @@ from .accumulate import EvalAccumulator
 from .bands import PAPER_BANDS, Band, cell_polar
 from .baselines import BASELINES, range_energy_frame, run_baseline
 from .binning import FLOAT16, FLOAT32, ScoreBinning, binning_for
-from .evaluate import SPLITS, evaluate
+from .evaluation import SPLITS, evaluate
+from .plots import write_plots
 from .predictions import (
     PREDICTIONS_FORMAT,
     PREDICTIONS_FORMAT_VERSION,
@@ -54,4 +55,5 @@ __all__ = [
     "open_predictions",
     "range_energy_frame",
     "run_baseline",
+    "write_plots",
 ]

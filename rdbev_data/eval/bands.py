@@ -23,8 +23,8 @@ from ..labels import radar_polar_grid
 
 __all__ = [
     "BANDS_VERSION",
-    "Band",
     "PAPER_BANDS",
+    "Band",
     "band_bits",
     "cell_polar",
 ]

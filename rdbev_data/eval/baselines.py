@@ -24,7 +24,7 @@ import numpy as np
 from ..config import GridSpec, RadarConfig
 from ..errors import EvalError, LabelError
 from .bands import cell_polar
-from .evaluate import open_dataset_arg, parse_res, parse_split
+from .evaluation import open_dataset_arg, parse_res, parse_split
 from .predictions import PredictionWriter
 
 __all__ = [

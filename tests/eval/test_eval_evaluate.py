@@ -19,7 +19,7 @@ from rdbev_data.eval import (
     evaluate,
     open_predictions,
 )
-from rdbev_data.eval.evaluate import parse_res, parse_split
+from rdbev_data.eval.evaluation import parse_res, parse_split
 
 PRODUCER = {"kind": "model", "name": "Ours"}
 
