@@ -37,9 +37,9 @@ def command(dataset: str, no_data: bool, as_json: bool, storage_options: tuple[s
     if as_json:
         echo_json({"valid": not problems, "problems": problems})
     elif problems:
-        click.echo(f"invalid: {dataset}: {len(problems)} problem(s)", err=True)
+        click.echo(f"invalid: {dataset}: {len(problems)} problem(s)")
         for problem in problems:
-            click.echo(f"  {problem}", err=True)
+            click.echo(f"  {problem}")
     else:
         checked = "records, shapes, index" + ("" if no_data else " and every checksum")
         click.echo(f"valid: {dataset} ({checked})")

@@ -348,8 +348,13 @@ class SequenceReader:
 
     def labels(self, res: str | float) -> CheckedArray:
         """uint8 (n, H, W) label states at ``res`` (0 outside HFOV, 1 unknown, 2 free,
-        3 occupied), read lazily; :class:`LabelError` when there are none."""
+        3 occupied), read lazily; :class:`LabelError` when there are none.  The array
+        is looked up once per reader and process, then reused."""
         key = parse_label_key(res)
+        rel = f"{LABELS}/{key}/{LABEL_STATE}"
+        name = f"{self.path}/{rel}"
+        if self._pid == os.getpid() and rel in self._arrays:
+            return CheckedArray(self._arrays[rel], self._handle.location, name)
         group = self._label_group(key)
         state = get_array(group, LABEL_STATE, f"{self._handle.location}: {group.path}")
         shape = tuple(state.shape)
@@ -363,9 +368,8 @@ class SequenceReader:
                 f"{self._handle.location}: {group.path}/state has shape {shape!r}, expected "
                 f"({self.n_frames}, H, W) with H, W <= {limit}; run `rdbev validate`"
             )
-        return CheckedArray(
-            state, self._handle.location, f"{self.path}/{LABELS}/{key}/{LABEL_STATE}"
-        )
+        self._arrays[rel] = state
+        return CheckedArray(state, self._handle.location, name)
 
     def _label_group(self, res: str | float) -> zarr.Group:
         key = parse_label_key(res)

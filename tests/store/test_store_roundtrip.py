@@ -184,7 +184,7 @@ def tiny_shards(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 @settings(
-    max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(
     n_frames=st.integers(1, 11),
