@@ -17,23 +17,28 @@
   without writing.
 """
 
+from ._faultspec import FAULT_KEYS, parse_fault_spec
 from ._lidar import LidarModel, LidarScan, LidarSimOptions
+from ._objects import SurfaceClass, building, bush, pedestrian, pole, tree, vehicle, wall
 from ._radar import CubeStats, RadarModel, RadarSimOptions, Scatterers
-from ._scene import Scene, SceneOptions, make_scene
+from ._scene import Motion, Road, Scene, SceneOptions, Terrain, build_scene, make_scene
 from ._sequence import LidarEvent, RadarEvent, SequenceSim, SimOptions, simulate_sequence
 from ._truth import TruthFrame, TruthWriter, load_truth
 from ._writer import FORMATS, SequenceReport, SimReport, simulate
 
 __all__ = [
-    "FORMATS",
     "CubeStats",
+    "FAULT_KEYS",
+    "FORMATS",
     "LidarEvent",
     "LidarModel",
     "LidarScan",
     "LidarSimOptions",
+    "Motion",
     "RadarEvent",
     "RadarModel",
     "RadarSimOptions",
+    "Road",
     "Scatterers",
     "Scene",
     "SceneOptions",
@@ -41,10 +46,21 @@ __all__ = [
     "SequenceSim",
     "SimOptions",
     "SimReport",
+    "SurfaceClass",
+    "Terrain",
     "TruthFrame",
     "TruthWriter",
+    "build_scene",
+    "building",
+    "bush",
     "load_truth",
     "make_scene",
+    "parse_fault_spec",
+    "pedestrian",
+    "pole",
     "simulate",
     "simulate_sequence",
+    "tree",
+    "vehicle",
+    "wall",
 ]

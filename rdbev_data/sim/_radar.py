@@ -43,6 +43,14 @@ from ._kernels import (
 __all__ = ["CubeStats", "RadarModel", "RadarSimOptions", "Scatterers"]
 
 _INT16_MAX = 32767
+_SCATTERER_FIELDS = (
+    "range_m",
+    "direction",
+    "radial_velocity_mps",
+    "amplitude",
+    "phase_rad",
+    "owner",
+)
 
 
 @dataclass(frozen=True)
@@ -78,7 +86,8 @@ class Scatterers:
 
     float64 ``range_m`` (S,), unit ``direction`` (S, 3), ``radial_velocity_mps`` (S,)
     (range rate, positive receding), ``amplitude`` (S,) counts in chirp A on one rx with
-    the antenna pattern applied, ``phase_rad`` (S,) the carrier phase.
+    the antenna pattern applied, ``phase_rad`` (S,) the carrier phase, int32 ``owner``
+    (S,) the scene object it belongs to (-1 ground, -2 none).
     """
 
     range_m: np.ndarray
@@ -86,17 +95,18 @@ class Scatterers:
     radial_velocity_mps: np.ndarray
     amplitude: np.ndarray
     phase_rad: np.ndarray
+    owner: np.ndarray
 
     def __len__(self) -> int:
         return int(self.range_m.shape[0])
 
+    def take(self, idx: np.ndarray) -> Scatterers:
+        return Scatterers(*(getattr(self, f)[idx] for f in _SCATTERER_FIELDS))
+
     @staticmethod
     def concat(parts: list[Scatterers]) -> Scatterers:
         return Scatterers(
-            *(
-                np.concatenate([getattr(p, f) for p in parts])
-                for f in ("range_m", "direction", "radial_velocity_mps", "amplitude", "phase_rad")
-            )
+            *(np.concatenate([getattr(p, f) for p in parts]) for f in _SCATTERER_FIELDS)
         )
 
 
@@ -193,6 +203,7 @@ class RadarModel:
             vel,
             self.amplitude(np.asarray(rcs_m2, np.float64), rng_m) * self.pattern(direction),
             self.carrier_phase(rng_m),
+            np.full(len(pos), -2, np.int32),
         )
 
     def amplitude(self, rcs_m2: np.ndarray, range_m: np.ndarray) -> np.ndarray:
@@ -211,6 +222,7 @@ class RadarModel:
             np.zeros(1),
             np.array([self.options.leakage_counts]),
             np.array([0.7]),
+            np.array([-2], np.int32),
         )
 
     def weights(self, scat: Scatterers) -> np.ndarray:
@@ -233,13 +245,7 @@ class RadarModel:
         cfg, opts = self.config, self.options
         if leakage and opts.leakage_counts > 0:
             scat = Scatterers.concat([scat, self._leakage()])
-        keep = (scat.range_m < self.max_range_m) & (scat.amplitude > 0)
-        scat = Scatterers(
-            *(
-                getattr(scat, f)[keep]
-                for f in ("range_m", "direction", "radial_velocity_mps", "amplitude", "phase_rad")
-            )
-        )
+        scat = scat.take(np.flatnonzero((scat.range_m < self.max_range_m) & (scat.amplitude > 0)))
         n_ch = cfg.n_chirps * cfg.n_rx
         w = self.weights(scat).reshape(n_ch, -1)
         peak = np.abs(w).max(0) if len(scat) else np.zeros(0)

@@ -178,4 +178,11 @@ class SceneScatterers:
             [-lever[1], lever[0], 0.0]
         )
         radial = np.einsum("ij,ij->i", velocity - radar_velocity, u_world)
-        return Scatterers(dist, direction, radial, amplitude, self.model.carrier_phase(dist))
+        return Scatterers(
+            dist,
+            direction,
+            radial,
+            amplitude,
+            self.model.carrier_phase(dist),
+            cand.owner.astype(np.int32),
+        )

@@ -46,6 +46,7 @@ __all__ = [
     "SceneOptions",
     "Snapshot",
     "Terrain",
+    "build_scene",
     "make_scene",
 ]
 
@@ -458,6 +459,33 @@ def make_scene(
                 Motion(s, float(lat), 0.0, rng.normal(0, 0.05)),
             )
 
+    return build_scene(
+        rng,
+        shapes,
+        road=road,
+        terrain=terrain,
+        ego_speed_mps=speed,
+        lidar_height_m=lidar_height_m,
+        length_m=s_end,
+    )
+
+
+def build_scene(
+    rng: np.random.Generator,
+    shapes: list[tuple[ObjectShape, Motion, float]],
+    *,
+    road: Road | None = None,
+    terrain: Terrain | None = None,
+    ego_speed_mps: float = 0.0,
+    lidar_height_m: float = 1.9,
+    length_m: float = 100.0,
+) -> Scene:
+    """A scene of the given objects ``(shape, motion, micro_doppler_mps)``: samples their
+    surfaces for the radar, lays a ground mesh 60 m around the road from s = -60 m to
+    ``length_m`` + 60 m, and puts the ego on the road at s = 0 driving ``ego_speed_mps``.
+    Also the way to build a controlled scene (tests, examples)."""
+    road = road or Road()
+    terrain = terrain or Terrain()
     objects = []
     for i, (shape, motion, micro) in enumerate(shapes):
         material = MATERIALS[shape.kind]
@@ -466,11 +494,11 @@ def make_scene(
             reflectivity = float(rng.uniform(0.08, 0.9))  # paint from black to white
         samples = sample_surface(shape.mesh, material.sample_density_per_m2, rng)
         objects.append(SceneObject(i, shape, motion, reflectivity, samples, micro))
-
+    s_far = length_m + 60.0
     corners = road.to_world(
-        np.array([-60.0, -60.0, s_end + 60.0, s_end + 60.0]), np.array([-60.0, 60.0, -60.0, 60.0])
+        np.array([-60.0, -60.0, s_far, s_far]), np.array([-60.0, 60.0, -60.0, 60.0])
     )
-    path = road.to_world(np.linspace(-60.0, s_end + 60.0, 32), np.zeros(32))
+    path = road.to_world(np.linspace(-60.0, s_far, 32), np.zeros(32))
     lo = np.minimum(corners.min(0), path.min(0) - 60.0)
     hi = np.maximum(corners.max(0), path.max(0) + 60.0)
     ground = terrain.mesh(lo, hi)
@@ -478,5 +506,11 @@ def make_scene(
         ground, MATERIALS[SurfaceClass.GROUND].sample_density_per_m2, rng
     )
     return Scene(
-        road, terrain, Motion(0.0, 0.0, speed), objects, ground, ground_samples, lidar_height_m
+        road,
+        terrain,
+        Motion(0.0, 0.0, ego_speed_mps),
+        objects,
+        ground,
+        ground_samples,
+        lidar_height_m,
     )

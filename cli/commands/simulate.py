@@ -1,0 +1,136 @@
+"""``rdbev simulate``."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import click
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from rdbev_data.config import load_rig
+from rdbev_data.sim import (
+    FORMATS,
+    LidarSimOptions,
+    SimOptions,
+    SimReport,
+    parse_fault_spec,
+    simulate,
+)
+
+from .._common import echo_json, reports_errors
+
+
+def _print_report(report: SimReport, elapsed_s: float) -> None:
+    totals = report.totals()
+    click.echo(
+        f"simulated {len(report.sequences)} sequences x {report.seconds:g} s "
+        f"({totals['radar_frames']} radar frames, {totals['lidar_scans']} LiDAR scans, "
+        f"{totals['datagrams']} datagrams) as {report.format} into {report.out_dir} "
+        f"in {elapsed_s:.1f} s"
+    )
+    for seq in report.sequences:
+        click.echo(
+            f"  {seq.seq_id}: {', '.join(seq.paths)}  ego {seq.ego_speed_mps:.1f} m/s, "
+            f"{sum(seq.objects.values())} objects, {seq.mean_scatterers:.0f} scatterers/frame, "
+            f"max |count| {seq.max_abs_count}, clipped {seq.clipped_values}"
+        )
+        if seq.faults:
+            injected = ", ".join(f"{k} {v}" for k, v in seq.faults.items() if v)
+            click.echo(f"    faults injected: {injected or 'none'}")
+    click.echo(f"  rig: {report.rig_path}; truth: truth/; report: simulation.json")
+    click.echo(
+        f"next: rdbev ingest {report.out_dir}/* --rig {report.out_dir}/rig.toml -o DATASET.zarr"
+    )
+
+
+@click.command("simulate")
+@click.argument("out", type=click.Path(file_okay=False))
+@click.option("--sequences", type=int, default=3, show_default=True, help="Number of drives.")
+@click.option(
+    "--seconds", type=float, default=10.0, show_default=True, help="Length of each drive."
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of scenes and noise.")
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(FORMATS),
+    default="mcap",
+    show_default=True,
+    help="Log format (pcap: a folder per drive with radar.pcap and lidar.mcap).",
+)
+@click.option(
+    "--faults",
+    help="Damage radar datagrams: KEY=RATE,... with keys drop, dup, reorder, corrupt, "
+    "truncate (per datagram) and distance (largest reorder distance).",
+)
+@click.option(
+    "--rig", type=click.Path(dir_okay=False, exists=True), help="Rig TOML (default: reference rig)."
+)
+@click.option(
+    "--lidar-decimation",
+    type=int,
+    default=1,
+    show_default=True,
+    help="Fire every N-th LiDAR azimuth step only (a lighter scan; 1 = the real scanner).",
+)
+@click.option("--overwrite", is_flag=True, help="Replace logs already in OUT.")
+@click.option("--json", "json_path", help="Write the report as JSON to this file ('-' for stdout).")
+@reports_errors
+def command(
+    out: str,
+    sequences: int,
+    seconds: float,
+    seed: int,
+    fmt: str,
+    faults: str | None,
+    rig: str | None,
+    lidar_decimation: int,
+    overwrite: bool,
+    json_path: str | None,
+) -> None:
+    """Write simulated raw logs (radar cube stream + LiDAR), their rig.toml and truth.
+
+    Example: rdbev simulate sim --sequences 3 --seconds 10 --faults drop=0.01,dup=0.005
+    """
+    rig_config = load_rig(rig)
+    spec = parse_fault_spec(faults) if faults else None
+    options = SimOptions(lidar=LidarSimOptions(azimuth_decimation=lidar_decimation))
+    console = Console(stderr=True)
+    start = time.perf_counter()
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+        disable=not console.is_terminal,
+    ) as bar:
+        tasks: dict[str, Any] = {}
+
+        def progress(event: str, info: dict[str, Any]) -> None:
+            if event == "sequence":
+                total = info["radar_frames"] + info["lidar_scans"]
+                tasks[info["seq_id"]] = bar.add_task(f"simulating {info['seq_id']}", total=total)
+            elif event in ("radar", "lidar"):
+                bar.advance(tasks[info["seq_id"]])
+
+        report = simulate(
+            out,
+            sequences=sequences,
+            seconds=seconds,
+            seed=seed,
+            fmt=fmt,
+            faults=spec,
+            rig=rig_config,
+            options=options,
+            overwrite=overwrite,
+            progress=progress,
+        )
+    elapsed = time.perf_counter() - start
+    if json_path:
+        echo_json(report.to_dict(), json_path)
+    if json_path != "-":
+        _print_report(report, elapsed)

@@ -1,0 +1,107 @@
+"""``rdbev simulate`` and the --faults text."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from rdbev_cli.main import cli
+from rdbev_data.config import RadarConfig, RigConfig, rig_to_toml
+from rdbev_data.errors import SimError
+from rdbev_data.radar import FaultSpec
+from rdbev_data.sim import parse_fault_spec
+
+
+def test_parse_fault_spec() -> None:
+    spec = parse_fault_spec("drop=0.01, dup=0.005,reorder=0.01,corrupt=0.001,distance=5")
+    assert spec == FaultSpec(
+        drop=0.01, duplicate=0.005, reorder=0.01, corrupt=0.001, max_reorder_distance=5
+    )
+    assert parse_fault_spec("truncate=0.1,") == FaultSpec(truncate=0.1)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("drop", "not KEY=VALUE"),
+        ("lose=0.1", "not KEY=VALUE"),
+        ("drop=abc", "is not a number"),
+        ("drop=0.1,drop=0.2", "given twice"),
+        ("dup=0.1,duplicate=0.2", "given twice"),
+        (",", "no faults"),
+        ("drop=2", "probability"),
+    ],
+)
+def test_parse_fault_spec_errors(text: str, match: str) -> None:
+    with pytest.raises(SimError, match=match):
+        parse_fault_spec(text)
+
+
+def _small_rig(tmp_path: Path) -> Path:
+    path = tmp_path / "small.toml"
+    path.write_text(rig_to_toml(RigConfig(radar=RadarConfig(n_range=48, n_doppler=32))))
+    return path
+
+
+def test_help_has_an_example() -> None:
+    result = CliRunner().invoke(cli, ["simulate", "--help"])
+    assert result.exit_code == 0
+    assert "Example: rdbev simulate" in result.output and "--faults" in result.output
+
+
+def test_simulate_command_writes_logs_and_reports(tmp_path: Path) -> None:
+    out = tmp_path / "sim"
+    args = [
+        "simulate",
+        str(out),
+        "--sequences",
+        "2",
+        "--seconds",
+        "0.12",
+        "--rig",
+        str(_small_rig(tmp_path)),
+        "--lidar-decimation",
+        "12",
+        "--faults",
+        "drop=0.05",
+    ]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    assert "simulated 2 sequences" in result.output and "faults injected: dropped" in result.output
+    assert f"rdbev ingest {out}/* --rig {out}/rig.toml" in result.output
+    assert (out / "seq_0000.mcap").is_file() and (out / "seq_0001.mcap").is_file()
+    assert (out / "truth" / "seq_0001.npz").is_file() and (out / "rig.toml").is_file()
+
+    again = CliRunner().invoke(cli, args)
+    assert again.exit_code == 1
+    assert again.output.count("\n") == 1 and "exists; pass --overwrite" in again.output
+
+    json_run = CliRunner().invoke(cli, [*args, "--overwrite", "--json", "-", "--format", "pcap"])
+    assert json_run.exit_code == 0, json_run.output
+    report = json.loads(json_run.output)
+    assert report["format"] == "pcap" and report["totals"]["radar_frames"] == 4
+    assert (out / "seq_0000" / "radar.pcap").is_file()
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--faults", "drop=x"], "error: fault drop='x' is not a number"),
+        (["--sequences", "0"], "error: sequences = 0 must be an integer >= 1"),
+        (["--lidar-decimation", "0"], "error: lidar azimuth_decimation = 0"),
+    ],
+)
+def test_bad_options_give_one_error_line(tmp_path: Path, extra: list[str], message: str) -> None:
+    result = CliRunner().invoke(cli, ["simulate", str(tmp_path / "x"), *extra])
+    assert result.exit_code == 1
+    assert result.output.startswith(message) and result.output.count("\n") == 1
+
+
+def test_bad_rig_file_is_one_error_line(tmp_path: Path) -> None:
+    rig = tmp_path / "rig.toml"
+    rig.write_text("[radar]\nn_rangee = 3\n")
+    result = CliRunner().invoke(cli, ["simulate", str(tmp_path / "x"), "--rig", str(rig)])
+    assert result.exit_code == 1 and "unknown key(s) 'n_rangee'" in result.output
