@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-
 from rdbev_cli.main import cli
+
 from rdbev_data.config import RadarConfig, RigConfig, rig_to_toml
 from rdbev_data.errors import SimError
 from rdbev_data.radar import FaultSpec
