@@ -64,8 +64,10 @@ def _alive(owner: Any) -> bool:
     if not isinstance(owner, dict) or owner.get("host") != socket.gethostname():
         return False
     pid = owner.get("pid")
-    if not isinstance(pid, int) or pid == os.getpid():
+    if not isinstance(pid, int):
         return False
+    if pid == os.getpid():
+        return True  # another writer object of this very process is at work
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

@@ -85,11 +85,11 @@ def write_labels(
     remove_leftovers(labels_dir, match=f"{key}-")
     tmp = labels_dir / temp_name(key, os.getpid())
     remove_tree(tmp)
-    mark_owner(tmp)
     try:
         group = zarr.open_group(
             store, path=tmp.relative_to(root).as_posix(), mode="w", zarr_format=3
         )
+        mark_owner(tmp)
         array = create_array(group, LABEL_ARRAY, n_frames, (height, width))
         appender = ShardAppender(array, LABEL_ARRAY.chunks_and_shards((height, width))[1][0])
         for i, state in enumerate(states):

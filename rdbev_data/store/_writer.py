@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -31,6 +32,7 @@ from ._index import sequence_rows, write_index
 from ._layout import (
     EXTRA_DTYPES,
     FORMAT_NAME,
+    FORMAT_VERSION,
     INDEX_FILE,
     LIMITS,
     POINT_FIELDS,
@@ -50,6 +52,7 @@ __all__ = ["DatasetWriter", "SequenceWriter", "create_array"]
 
 _EXTRA_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
 _COMPARED = ("rig", "sync", "split", "sources")
+_SPLIT_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 
 
 def create_array(
@@ -81,7 +84,8 @@ class DatasetWriter:
     with ``overwrite``: this writer never deletes what it did not write.
 
     The writer holds no open files, and can be copied to forked worker processes; each
-    process may write different sequences at the same time.
+    process may write different sequences at the same time.  ``removed_leftovers``
+    lists the temporary nodes of dead writers removed when it was opened.
     """
 
     def __init__(
@@ -129,6 +133,12 @@ class DatasetWriter:
         if overwrite:
             shutil.rmtree(self.path)
             return None
+        if str(record.get("format_version", "")).split(".")[0] != FORMAT_VERSION.split(".")[0]:
+            raise DatasetError(
+                f"{self.path} holds a dataset of format_version {record.get('format_version')!r}; "
+                f"this rdbev writes {FORMAT_VERSION}: pass overwrite=True (rdbev ingest --overwrite) "
+                "to replace it, or choose a new path"
+            )
         return record
 
     def completed_sequences(self) -> set[str]:
@@ -186,6 +196,12 @@ class DatasetWriter:
             raise DatasetError(
                 f"finalize: splits name sequences that were never written: {unknown[:10]!r}"
             )
+        for seq_id, split in splits.items():
+            if not isinstance(split, str) or not _SPLIT_RE.match(split):
+                raise DatasetError(
+                    f"finalize: split {split!r} of sequence {seq_id!r} is not a split name "
+                    "(letters, digits, '_', '-'), e.g. 'train'"
+                )
         report_json = plain_json(report, "ingest report")
         if not isinstance(report_json, dict):
             raise DatasetError(
@@ -222,14 +238,6 @@ class DatasetWriter:
         first = 0
         for seq_id in sorted(splits):
             split = splits[seq_id]
-            if (
-                not isinstance(split, str)
-                or not split
-                or not (split[0].isalnum() and split.isascii())
-            ):
-                raise DatasetError(
-                    f"finalize: split {split!r} of sequence {seq_id!r} is not a split name"
-                )
             group = zarr.open_group(store, path=f"{SEQUENCES}/{seq_id}", mode="a", zarr_format=3)
             group.attrs["split"] = split
             attrs = attrs_of(group)
@@ -310,7 +318,6 @@ class SequenceWriter:
         if self._group is not None or self._closed:
             raise DatasetError(f"sequence writer {self.id!r} can be entered once only")
         remove_tree(self._tmp)
-        mark_owner(self._tmp)
         self._owner._open.add(self.id)
         try:
             store = LocalStore(self._owner.path)
@@ -320,6 +327,7 @@ class SequenceWriter:
                 mode="w",
                 zarr_format=3,
             )
+            mark_owner(self._tmp)
             self._create_arrays()
         except BaseException:
             self._abort()

@@ -87,6 +87,17 @@ def test_resume_needs_the_same_inputs(tmp_path: Path, small_rig: RigConfig) -> N
         DatasetWriter(path, rig=small_rig, sync=SyncConfig(), split=SplitConfig(), sources=[])
 
 
+def test_resume_refuses_another_format_version(tmp_path: Path, small_rig: RigConfig) -> None:
+    path = tmp_path / "d.zarr"
+    new_writer(path, small_rig)
+    meta = json.loads((path / "zarr.json").read_text())
+    meta["attributes"]["rdbev"]["format_version"] = "2.0"
+    (path / "zarr.json").write_text(json.dumps(meta))
+    with pytest.raises(DatasetError, match="format_version '2.0'; this rdbev writes 1.0"):
+        new_writer(path, small_rig)
+    new_writer(path, small_rig, overwrite=True)
+
+
 def test_writing_urls_is_refused(small_rig: RigConfig) -> None:
     with pytest.raises(DatasetError, match="only local datasets can be written"):
         new_writer("s3://bucket/d.zarr", small_rig)  # type: ignore[arg-type]
@@ -173,8 +184,10 @@ def test_finalize_checks_splits_and_report(tmp_path: Path, small_rig: RigConfig)
         writer.finalize({}, {})
     with pytest.raises(DatasetError, match=r"never written: \['ghost'\]"):
         writer.finalize({"a": "train", "ghost": "val"}, {})
-    with pytest.raises(DatasetError, match="is not a split name"):
-        writer.finalize({"a": "../x"}, {})
+    for bad in ("../x", "a/b", "", 3):
+        with pytest.raises(DatasetError, match="is not a split name"):
+            writer.finalize({"a": bad}, {})  # type: ignore[dict-item]
+    assert zarr.open_group(tmp_path / "d.zarr" / "sequences" / "a", mode="r").attrs["split"] is None
     with pytest.raises(DatasetError, match="cannot be stored as JSON"):
         writer.finalize({"a": "train"}, {"when": object()})
     with pytest.raises(DatasetError, match="not a finite number"):
@@ -274,3 +287,14 @@ def test_live_writers_temp_groups_are_kept(tmp_path: Path, small_rig: RigConfig)
     dead.mkdir()
     writer = new_writer(path, small_rig)
     assert writer.removed_leftovers == [".tmp-dead-2"] and live.exists() and not dead.exists()
+
+
+def test_a_second_writer_keeps_an_open_sequence(tmp_path: Path, small_rig: RigConfig) -> None:
+    path = tmp_path / "d.zarr"
+    writer = new_writer(path, small_rig)
+    with writer.sequence_writer("s", "src") as sw:
+        for i in range(17):
+            sw.append(**frame(0, i))
+        assert new_writer(path, small_rig).removed_leftovers == []
+    assert writer.completed_sequences() == {"s"}
+    assert not (path / "sequences" / "s" / ".rdbev-writer.json").exists()
