@@ -24,7 +24,7 @@ def _print_report(report: IngestReport) -> None:
     for rec in report.recordings:
         st = rec.offset_stats
         radar = rec.radar or {}
-        dropped = radar.get("frames_dropped", {})
+        dropped = {k: v for k, v in radar.get("totals", {}).get("frames_dropped", {}).items() if v}
         click.echo(
             f"  {rec.path}: {rec.radar_frames} radar / {rec.lidar_frames} LiDAR frames, "
             f"{rec.pairs} pairs, unpaired radar {rec.unpaired_radar} / LiDAR {rec.unpaired_lidar}, "
