@@ -1,0 +1,366 @@
+"""Numba kernels of the label stage: azimuth binning, ray marching, state composition.
+
+Definitions (the tests' numpy reference, ``tests/labels/reference.py``, implements the
+same definitions independently and must agree exactly):
+
+Azimuth bins.  ``n_bins = 360 / bin_deg`` bins (``bin_deg`` must divide 360) around the
+LiDAR origin; boundary ``k`` is the unit vector ``b_k`` at ``k * bin_deg`` degrees
+(counter-clockwise from +x), tabulated once in float64 (:func:`bin_table`).  A return
+``p = (x, y)`` lies in bin ``k`` when ``cross(b_k, p) >= 0`` and ``cross(b_{k+1}, p) < 0``
+with ``cross(b, p) = b_x * y - b_y * x``.  That test is exact arithmetic on tabulated
+values, so a point on a boundary falls in the same bin whichever libm computes atan2;
+the kernel only uses a polynomial atan to guess the bin and then applies the test.
+Returns closer than :data:`MIN_RANGE_M` to the origin in 2D, or with a non-finite
+coordinate, have no bin; they are ignored and counted.
+
+Per bin the nearest non-ground return (smallest 2D range) ends the ray; a bin without
+non-ground returns ends at its farthest ground return; a bin with no return marks
+nothing.  Ties in range go to the smaller flat cell index ``i * W + j`` (returns outside
+the grid rank last), so the result does not depend on point order.
+
+Ray marching.  Each bin's ray leaves the LiDAR origin along the bin's *centre* azimuth
+``(k + 0.5) * bin_deg`` and is marched through the grid with an exact grid traversal in
+the manner of Amanatides and Woo (1987): the parameter ``t`` (metres along the ray) of
+the next x and y cell boundary is computed directly from the boundary index,
+``t = (x_min + b * res) / d_x``, not accumulated, so no rounding drifts along the ray.
+The ray is clipped to the grid box; a ray that only touches the box in a point marks
+nothing.  From the cell where the ray enters the grid, the traversal steps across the
+nearer boundary (the y boundary first on an exact tie, i.e. through a corner), marking
+every cell it enters, and stops at the first boundary beyond the ray's end range
+``t_end`` (so the cell holding the ray's end is marked; a boundary exactly at ``t_end``
+is crossed) or when it leaves the grid (a ray ending beyond the grid marks its whole
+in-grid path).  The cell holding the return that ended the ray is marked as well: the
+centre ray passes up to ``r * bin_deg / 2`` beside that return, and the occluder's own
+cell is observed by definition.
+
+The centre azimuth, rather than the return's own azimuth, keeps rays independent of
+which return of the bin ended them (the ray of a bin is fixed; only its length varies),
+which is what makes "adding a return beyond a ray's end never changes the cells before
+it" hold.
+
+Cells: row ``i = floor((x - x_min) / res)``, column ``j = floor((y - y_min) / res)`` in
+float64 (:class:`~rdbev_data.config.GridSpec`).
+
+States (uint8): 0 outside the radar HFOV, 1 unknown (in the HFOV, not observed),
+2 free (observed, no non-ground return), 3 occupied (observed, at least one non-ground
+return).  With ``occluded_occupied_observed`` an occupied cell counts as observed even
+where no ray reached it.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ..errors import ConfigError
+
+__all__ = [
+    "ATAN_LUT_SIZE",
+    "MIN_RANGE_M",
+    "STATE_FREE",
+    "STATE_OCCUPIED",
+    "STATE_OUTSIDE",
+    "STATE_UNKNOWN",
+    "BinTable",
+    "bin_table",
+    "compose_states",
+    "march_rays",
+    "ray_ends",
+    "scan_points",
+]
+
+MIN_RANGE_M = 1e-3
+_MIN_RANGE2_M2 = 1e-6
+_PI = math.pi
+_HALF_PI = math.pi / 2
+_TWO_PI = 2 * math.pi
+
+STATE_OUTSIDE = 0
+STATE_UNKNOWN = 1
+STATE_FREE = 2
+STATE_OCCUPIED = 3
+
+
+class BinTable(NamedTuple):
+    """Azimuth bins: ``boundary_cos/sin`` float64 (n_bins + 1,) with the last equal to the
+    first (360 deg = 0 deg); ``centre_cos/sin`` float64 (n_bins,) of the bin centres;
+    ``atan_lut`` float64 (ATAN_LUT_SIZE + 1,) ``atan(u / ATAN_LUT_SIZE)``, the guess table."""
+
+    bin_deg: float
+    n_bins: int
+    boundary_cos: np.ndarray
+    boundary_sin: np.ndarray
+    centre_cos: np.ndarray
+    centre_sin: np.ndarray
+    atan_lut: np.ndarray
+
+
+# 4096 steps of atan on [0, 1]: the guess is off by at most 1/4096 rad (0.014 deg), so the
+# exact boundary test moves it by at most one 0.05 deg bin; the table fits in L1 cache.
+ATAN_LUT_SIZE = 4096
+
+
+@lru_cache(maxsize=8)
+def bin_table(bin_deg: float) -> BinTable:
+    """The azimuth bin table for ``bin_deg`` (which must divide 360 degrees)."""
+    n_float = 360.0 / bin_deg if bin_deg > 0 else math.inf
+    n_bins = round(n_float) if math.isfinite(n_float) else 0
+    if n_bins < 1 or abs(n_bins * bin_deg - 360.0) > 1e-6:
+        raise ConfigError(
+            f"labels.bin_deg = {bin_deg!r} must divide 360 degrees into whole bins "
+            "(e.g. 0.05, 0.1, 0.2)"
+        )
+    angles = np.deg2rad(np.arange(n_bins + 1, dtype=np.float64) * (360.0 / n_bins))
+    bcos, bsin = np.cos(angles), np.sin(angles)
+    # Exact zeros on the axes make quadrant boundaries exact (cos 90 deg is 6e-17).
+    bcos[np.abs(bcos) < 1e-12] = 0.0
+    bsin[np.abs(bsin) < 1e-12] = 0.0
+    bcos[-1], bsin[-1] = bcos[0], bsin[0]
+    centres = np.deg2rad((np.arange(n_bins, dtype=np.float64) + 0.5) * (360.0 / n_bins))
+    lut = np.arctan(np.arange(ATAN_LUT_SIZE + 1, dtype=np.float64) / ATAN_LUT_SIZE)
+    tables = [bcos, bsin, np.cos(centres), np.sin(centres), lut]
+    for array in tables:
+        array.setflags(write=False)
+    return BinTable(360.0 / n_bins, n_bins, *tables)
+
+
+@njit(cache=True, error_model="numpy")
+def scan_points(
+    points: np.ndarray,
+    plane: np.ndarray,
+    ground_threshold: float,
+    bcos: np.ndarray,
+    bsin: np.ndarray,
+    atan_lut: np.ndarray,
+    arc_first: int,
+    arc_last: int,
+    x_min: float,
+    y_min: float,
+    res: float,
+    height: int,
+    width: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One pass over the returns: occupancy and per-bin reductions.
+
+    ``points`` float (N, >=3) x, y, z in the LiDAR frame; a return is ground when
+    ``plane[0] x + plane[1] y + plane[2] z + plane[3] < ground_threshold`` (the height
+    rule is ``plane = (0, 0, 1, 0)`` with threshold ``ground_z_m``).  Only returns in bins
+    ``arc_first..arc_last`` (inclusive, an arc of less than 180 deg) are used; ``arc_first
+    = -1`` uses all bins.  The arc test is the bin boundary test on the arc's two outer
+    boundaries, so a return is used exactly when its bin is in the arc.
+
+    Returns ``occupied`` uint8 (H, W) (1 where a non-ground return lies), ``bin_key``
+    float64 (2 n_bins,) and ``bin_cell`` int64 (2 n_bins,): slot ``k`` holds the nearest
+    non-ground return of bin ``k`` (key = squared 2D range), slot ``n_bins + k`` the
+    farthest ground return (key = minus squared range); key inf = no such return; the
+    cell is flat ``i * W + j``, ``H * W`` outside the grid.  ``counts`` int64 (4,):
+    ground, non-ground, ignored (non-finite or at the origin), outside the arc.
+    """
+    n_bins = bcos.shape[0] - 1
+    n_cells = height * width
+    occupied = np.zeros(n_cells + 1, np.uint8)
+    bin_key = np.full(2 * n_bins, np.inf)
+    bin_cell = np.full(2 * n_bins, n_cells, np.int64)
+    counts = np.zeros(4, np.int64)
+    use_arc = arc_first >= 0
+    lo_cos = bcos[max(arc_first, 0)]
+    lo_sin = bsin[max(arc_first, 0)]
+    hi_cos = bcos[max(arc_last, 0) + 1]
+    hi_sin = bsin[max(arc_last, 0) + 1]
+    lut_scale = atan_lut.shape[0] - 1.0
+    bin_scale = n_bins / _TWO_PI
+    pa = plane[0]
+    pb = plane[1]
+    pc = plane[2]
+    pd = plane[3]
+    n_ground = 0
+    n_outside = 0
+    for p in range(points.shape[0]):
+        x = np.float64(points[p, 0])
+        y = np.float64(points[p, 1])
+        z = np.float64(points[p, 2])
+        r2 = x * x + y * y
+        if not (np.isfinite(z) and r2 >= _MIN_RANGE2_M2 and r2 < np.inf):
+            counts[2] += 1
+            continue
+        if use_arc and not (lo_cos * y - lo_sin * x >= 0.0 and hi_cos * y - hi_sin * x < 0.0):
+            n_outside += 1
+            continue
+        fi = np.floor((x - x_min) / res)
+        fj = np.floor((y - y_min) / res)
+        inside = (fi >= 0.0) & (fi < height) & (fj >= 0.0) & (fj < width)
+        cell = int(fi) * width + int(fj) if inside else n_cells
+        # Bin: guess from the atan table on the octant-reduced slope, then walk to the
+        # unique bin that passes the boundary test (the guess is within one bin, and the
+        # test has exactly one solution for a point off the origin, so the walk ends).
+        # Inlined: a helper taking the tables costs two reference counts per call.
+        ax = abs(x)
+        ay = abs(y)
+        if ay <= ax:
+            angle = atan_lut[int(ay / ax * lut_scale)]
+        else:
+            angle = _HALF_PI - atan_lut[int(ax / ay * lut_scale)]
+        if x < 0.0:
+            angle = _PI - angle
+        if y < 0.0:
+            angle = _TWO_PI - angle
+        k = min(int(angle * bin_scale), n_bins - 1)
+        while True:
+            if bcos[k] * y - bsin[k] * x < 0.0:
+                k = k - 1 if k > 0 else n_bins - 1
+            elif bcos[k + 1] * y - bsin[k + 1] * x >= 0.0:
+                k = k + 1 if k < n_bins - 1 else 0
+            else:
+                break
+        ground = pa * x + pb * y + pc * z + pd < ground_threshold
+        n_ground += ground
+        # Branch-free on purpose: ground and nearer/farther are unpredictable per return.
+        occupied[cell] |= not ground
+        slot = k + n_bins if ground else k
+        key = -r2 if ground else r2
+        old_key = bin_key[slot]
+        old_cell = bin_cell[slot]
+        better = (key < old_key) | ((key == old_key) & (cell < old_cell))
+        bin_key[slot] = key if better else old_key
+        bin_cell[slot] = cell if better else old_cell
+    counts[0] = n_ground
+    counts[1] = points.shape[0] - counts[2] - n_outside - n_ground
+    counts[3] = n_outside
+    return occupied[:n_cells].reshape((height, width)), bin_key, bin_cell, counts
+
+
+@njit(cache=True, error_model="numpy")
+def ray_ends(bin_key: np.ndarray, bin_cell: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each bin's ray end: squared 2D range (-1: no return, no ray) and the end return's
+    cell, from :func:`scan_points`' ``bin_key``/``bin_cell``."""
+    n_bins = bin_key.shape[0] // 2
+    end_r2 = np.empty(n_bins)
+    end_cell = np.empty(n_bins, np.int64)
+    for k in range(n_bins):
+        if bin_key[k] < np.inf:
+            end_r2[k] = bin_key[k]
+            end_cell[k] = bin_cell[k]
+        elif bin_key[n_bins + k] < np.inf:
+            end_r2[k] = -bin_key[n_bins + k]
+            end_cell[k] = bin_cell[n_bins + k]
+        else:
+            end_r2[k] = -1.0
+            end_cell[k] = bin_cell[k]
+    return end_r2, end_cell
+
+
+@njit(cache=True, error_model="numpy")
+def march_rays(
+    end_r2: np.ndarray,
+    end_cell: np.ndarray,
+    ccos: np.ndarray,
+    csin: np.ndarray,
+    x_min: float,
+    y_min: float,
+    res: float,
+    height: int,
+    width: int,
+) -> np.ndarray:
+    """Observed cells, uint8 (H, W): every ray's traversal up to its end, plus end cells."""
+    n_cells = height * width
+    observed = np.zeros(n_cells, np.uint8)
+    x_max = x_min + height * res
+    y_max = y_min + width * res
+    for k in range(end_r2.shape[0]):
+        r2 = end_r2[k]
+        if r2 < 0.0:
+            continue
+        if end_cell[k] < n_cells:
+            observed[end_cell[k]] = 1
+        t_end = math.sqrt(r2)
+        dx = ccos[k]
+        dy = csin[k]
+        t_in = 0.0
+        t_out = t_end
+        if dx > 0.0:
+            t_in = max(t_in, x_min / dx)
+            t_out = min(t_out, x_max / dx)
+        elif dx < 0.0:
+            t_in = max(t_in, x_max / dx)
+            t_out = min(t_out, x_min / dx)
+        elif not (x_min <= 0.0 < x_max):
+            continue
+        if dy > 0.0:
+            t_in = max(t_in, y_min / dy)
+            t_out = min(t_out, y_max / dy)
+        elif dy < 0.0:
+            t_in = max(t_in, y_max / dy)
+            t_out = min(t_out, y_min / dy)
+        elif not (y_min <= 0.0 < y_max):
+            continue
+        if t_in >= t_out:
+            continue
+        i = int(min(max(np.floor((t_in * dx - x_min) / res), 0.0), height - 1.0))
+        j = int(min(max(np.floor((t_in * dy - y_min) / res), 0.0), width - 1.0))
+        step_i = 0
+        bound_i = 0
+        t_next_i = np.inf
+        if dx > 0.0:
+            step_i = 1
+            bound_i = i + 1
+            t_next_i = (x_min + bound_i * res) / dx
+        elif dx < 0.0:
+            step_i = -1
+            bound_i = i
+            t_next_i = (x_min + bound_i * res) / dx
+        step_j = 0
+        bound_j = 0
+        t_next_j = np.inf
+        if dy > 0.0:
+            step_j = 1
+            bound_j = j + 1
+            t_next_j = (y_min + bound_j * res) / dy
+        elif dy < 0.0:
+            step_j = -1
+            bound_j = j
+            t_next_j = (y_min + bound_j * res) / dy
+        while True:
+            observed[i * width + j] = 1
+            if t_next_i < t_next_j:
+                if t_next_i > t_end:
+                    break
+                i += step_i
+                if i < 0 or i >= height:
+                    break
+                bound_i += step_i
+                t_next_i = (x_min + bound_i * res) / dx
+            else:
+                if t_next_j > t_end:
+                    break
+                j += step_j
+                if j < 0 or j >= width:
+                    break
+                bound_j += step_j
+                t_next_j = (y_min + bound_j * res) / dy
+    return observed.reshape((height, width))
+
+
+@njit(cache=True, error_model="numpy")
+def compose_states(
+    occupied: np.ndarray,
+    observed: np.ndarray,
+    hfov: np.ndarray,
+    occluded_occupied_observed: bool,
+) -> np.ndarray:
+    """State grid uint8 (H, W) from occupancy, observability and HFOV masks (all (H, W))."""
+    height, width = occupied.shape
+    states = np.empty((height, width), np.uint8)
+    for i in range(height):
+        for j in range(width):
+            occ = occupied[i, j] != 0
+            if not hfov[i, j]:
+                states[i, j] = STATE_OUTSIDE
+            elif observed[i, j] != 0 or (occluded_occupied_observed and occ):
+                states[i, j] = STATE_OCCUPIED if occ else STATE_FREE
+            else:
+                states[i, j] = STATE_UNKNOWN
+    return states

@@ -1,0 +1,143 @@
+"""Helpers of the label tests: run the kernels like the labeler does, random clouds,
+and the real VLS-128 scans."""
+
+from __future__ import annotations
+
+import sqlite3
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rdbev_data.config import GridSpec, LabelConfig
+from rdbev_data.labels import (
+    bin_table,
+    compose_states,
+    ground_model,
+    march_rays,
+    ray_ends,
+    scan_points,
+)
+
+SHARED_DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
+VLS128_BAG = SHARED_DATA / "vls128_nebula" / "1614315746471294674_0.db3"
+
+
+def kernel_scan(
+    points: np.ndarray, grid: GridSpec, config: LabelConfig, arc: tuple[int, int] = (-1, -1)
+):
+    ground = ground_model(points, config)
+    table = bin_table(config.bin_deg)
+    height, width = grid.shape
+    return scan_points(
+        points,
+        ground.plane,
+        ground.threshold_m,
+        table.boundary_cos,
+        table.boundary_sin,
+        table.atan_lut,
+        arc[0],
+        arc[1],
+        grid.x_min_m,
+        grid.y_min_m,
+        grid.res_m,
+        height,
+        width,
+    )
+
+
+def kernel_label(
+    points: np.ndarray, grid: GridSpec, hfov: np.ndarray, config: LabelConfig
+) -> dict[str, np.ndarray]:
+    """The kernels composed over every bin, like the reference's ref_label_frame."""
+    table = bin_table(config.bin_deg)
+    occupied, bin_key, bin_cell, counts = kernel_scan(points, grid, config)
+    end_r2, end_cell = ray_ends(bin_key, bin_cell)
+    height, width = grid.shape
+    observed = march_rays(
+        end_r2,
+        end_cell,
+        table.centre_cos,
+        table.centre_sin,
+        grid.x_min_m,
+        grid.y_min_m,
+        grid.res_m,
+        height,
+        width,
+    )
+    states = compose_states(occupied, observed, hfov, config.occluded_occupied_observed)
+    return {"states": states, "occupied": occupied, "observed": observed, "counts": counts}
+
+
+def random_cloud(rng: np.random.Generator, n: int, extent_m: float = 70.0) -> np.ndarray:
+    """Returns all around the origin: ground at about -1.9 m, obstacles above, some
+    exactly on cell and bin boundaries, some at the origin and some non-finite."""
+    pts = np.empty((n, 4), np.float32)
+    pts[:, 0] = rng.uniform(-extent_m, extent_m, n)
+    pts[:, 1] = rng.uniform(-extent_m, extent_m, n)
+    pts[:, 2] = np.where(rng.random(n) < 0.4, rng.normal(-1.9, 0.1, n), rng.uniform(-1.5, 2.0, n))
+    pts[:, 3] = rng.uniform(0, 255, n)
+    m = n // 20
+    if m == 0:
+        return pts
+    pts[:m, 0] = np.round(pts[:m, 0] / 0.35) * 0.35  # on cell boundaries (as float32)
+    pts[m : 2 * m, 1] = 0.0  # on the 0 and 180 deg bin boundaries
+    pts[2 * m : 3 * m, 1] = pts[2 * m : 3 * m, 0]  # on the 45 / 225 deg boundaries
+    pts[3 * m, :3] = 0.0  # at the origin: ignored
+    pts[3 * m + 1, 2] = np.nan  # non-finite: ignored
+    pts[3 * m + 2, 0] = np.inf
+    return pts
+
+
+@lru_cache(maxsize=1)
+def _vls128_scans() -> tuple[np.ndarray, ...]:
+    try:
+        from rdbev_data.lidar import decode_velodyne_scan
+    except ImportError:  # pragma: no cover - the lidar package is part of the tree
+        decode_velodyne_scan = None
+    with sqlite3.connect(f"file:{VLS128_BAG}?mode=ro", uri=True) as con:
+        rows = con.execute("SELECT timestamp, data FROM messages ORDER BY timestamp").fetchall()
+    if decode_velodyne_scan is not None:
+        return tuple(decode_velodyne_scan(bytes(data), int(t)).points for t, data in rows)
+    return tuple(_decode_directly(bytes(data)) for _, data in rows)  # pragma: no cover
+
+
+def _decode_directly(cdr: bytes) -> np.ndarray:  # pragma: no cover - fallback only
+    import velodyne_decoder as vd
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    store.register(
+        get_types_from_msg(
+            "builtin_interfaces/Time stamp\nuint8[1206] data", "velodyne_msgs/msg/VelodynePacket"
+        )
+    )
+    store.register(
+        get_types_from_msg(
+            "std_msgs/Header header\nvelodyne_msgs/VelodynePacket[] packets",
+            "velodyne_msgs/msg/VelodyneScan",
+        )
+    )
+    msg = store.deserialize_cdr(cdr, "velodyne_msgs/msg/VelodyneScan")
+    vector = vd.PacketVector(
+        [
+            vd.VelodynePacket(p.stamp.sec + p.stamp.nanosec * 1e-9, bytes(p.data))
+            for p in msg.packets
+        ]
+    )
+    _, points = vd.ScanDecoder(vd.Config()).decode(vector)
+    return np.ascontiguousarray(points[:, :4], dtype=np.float32)
+
+
+def vls128_scans() -> tuple[np.ndarray, ...]:
+    """The 4 real VLS-128 scans (float32 (N, 4)), or skip when the recording is absent."""
+    if not VLS128_BAG.is_file():
+        pytest.skip(
+            f"real VLS-128 recording not found at {VLS128_BAG} (see ../shared/data/README.md)"
+        )
+    try:
+        import velodyne_decoder  # noqa: F401
+    except ImportError:
+        pytest.skip("velodyne-decoder is not installed; it decodes the real VLS-128 scans")
+    return _vls128_scans()
