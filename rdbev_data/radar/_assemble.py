@@ -3,7 +3,10 @@
 Per batch the work is vectorised: :func:`._bulk.parse_datagrams` reads every header
 field of every datagram at once, the batch is cut into runs of datagrams of one frame
 (one Python step per run, not per datagram), and a finished frame's bytes are placed
-by message counter and copied with one numba kernel call per source buffer.
+by message counter and decoded straight from the batch buffers into the cube by one
+numba kernel call per buffer (:func:`._kernels.decode_pieces`).  Frames whose pieces
+do not hold whole 4-byte elements, and incomplete frames, go through a frame buffer
+(:func:`._kernels.scatter_copy`, then :func:`._cube.decode_cube_bytes`) instead.
 
 Placement: data datagrams carry consecutive cube bytes in message counter order, so
 a datagram's bytes start where the ones of the counters before it end.  Reordered and
@@ -29,7 +32,13 @@ import numpy as np
 from ..errors import DecodeError
 from ..records import BinProperties, CubeFrame, DatagramBatch
 from ._bulk import BadReason, ParsedDatagrams, parse_datagrams
-from ._cube import MISSING_VALUE, PROVENANCE_FALLBACK, decode_cube_bytes, missing_elements
+from ._cube import (
+    MISSING_VALUE,
+    PROVENANCE_FALLBACK,
+    decode_cube_bytes,
+    missing_elements,
+    wire_layout,
+)
 from ._headers import (
     CUBE_HEADER_SIZE,
     DEBUG_HEADER_SIZE,
@@ -42,7 +51,7 @@ from ._headers import (
     parse_cube_header,
     parse_port_header,
 )
-from ._kernels import fill_ranges, scatter_copy
+from ._kernels import decode_pieces, fill_ranges, scatter_copy
 from ._stats import AssemblyStats
 
 __all__ = ["MAX_CUBE_BYTES", "CubeAssembler", "scan_headers"]
@@ -454,15 +463,40 @@ class CubeAssembler:
         )
         h = start.cube_header
         volume = h.volume_bytes
-        if self._scratch.size < volume:
-            self._scratch = np.empty(volume, dtype=np.uint8)
-        raw = self._scratch[:volume]
-        if not complete:
-            raw[:] = 0
-        for ci in np.unique(plan.chunk).tolist():
-            sel = plan.chunk == ci
-            scatter_copy(f.chunks[ci].data, plan.src[sel], plan.length[sel], raw, plan.dst[sel])
-        cube, provenance = decode_cube_bytes(raw, h, little_endian=start.port_header.little_endian)
+        big_endian = not start.port_header.little_endian
+        aligned = bool(
+            ((plan.dst & 3) == 0).all()
+            and (((plan.length & 3) == 0) | (plan.dst + plan.length >= volume)).all()
+        )
+        if complete and aligned:
+            # one pass from the datagrams into the cube (every element is covered)
+            dims, out_strides, real, imag, provenance = wire_layout(h)
+            cube = np.empty((h.n_chirp, h.n_rx, h.n_range, h.n_doppler, 2), dtype=np.int16)
+            elements = cube.reshape(-1, 2)
+            for ci in np.unique(plan.chunk).tolist():
+                sel = plan.chunk == ci
+                decode_pieces(
+                    f.chunks[ci].data,
+                    plan.src[sel],
+                    plan.length[sel],
+                    plan.dst[sel],
+                    elements,
+                    dims,
+                    out_strides,
+                    real,
+                    imag,
+                    big_endian,
+                )
+        else:
+            if self._scratch.size < volume:
+                self._scratch = np.empty(volume, dtype=np.uint8)
+            raw = self._scratch[:volume]
+            if not complete:
+                raw[:] = 0
+            for ci in np.unique(plan.chunk).tolist():
+                sel = plan.chunk == ci
+                scatter_copy(f.chunks[ci].data, plan.src[sel], plan.length[sel], raw, plan.dst[sel])
+            cube, provenance = decode_cube_bytes(raw, h, little_endian=not big_endian)
         missing_fraction = 0.0
         if not complete:
             missing = np.ones(volume, dtype=np.uint8)

@@ -13,6 +13,7 @@ __all__ = [
     "decode_cube_bytes",
     "missing_elements",
     "strides_consistent",
+    "wire_layout",
 ]
 
 MISSING_VALUE = 32767  # fill of never-received elements, real and imaginary
@@ -80,3 +81,24 @@ def missing_elements(missing_bytes: np.ndarray, h: CubeHeader) -> np.ndarray:
     (volume,) is nonzero where a byte never arrived; decoded like the cube itself."""
     real, imag = _views(missing_bytes, h, np.dtype(np.uint16), strides_consistent(h))
     return (real != 0) | (imag != 0)
+
+
+def wire_layout(h: CubeHeader) -> tuple[np.ndarray, np.ndarray, int, int, str]:
+    """How wire elements map to the cube, for :func:`._kernels.decode_pieces`.
+
+    Returns the wire axis sizes (outermost first), each axis' element stride in the
+    output (C, rx, R, D), the real and imaginary byte offsets and the provenance, for
+    the header's strides when consistent, else for the known firmware order.
+    """
+    shape, strides = _axes(h)
+    out_strides = (h.n_rx * h.n_range * h.n_doppler, h.n_range * h.n_doppler, h.n_doppler, 1)
+    if strides_consistent(h):
+        # outermost first; size-1 axes (stride 0) go outside everything
+        order = sorted(range(4), key=lambda a: -strides[a] if shape[a] > 1 else -(2**62))
+        real, imag, provenance = h.real_offset, h.imag_offset, PROVENANCE_STRIDES
+    else:
+        order = [0, 2, 1, 3]  # chirp, range, rx, doppler
+        real, imag, provenance = 2, 0, PROVENANCE_FALLBACK
+    dims = np.array([shape[a] for a in order], dtype=np.int64)
+    wire_strides = np.array([out_strides[a] for a in order], dtype=np.int64)
+    return dims, wire_strides, real, imag, provenance

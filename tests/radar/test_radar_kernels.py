@@ -7,9 +7,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from radar_testutil import crc16_bitwise, fill_ranges_reference, scatter_copy_reference
 
-from rdbev_data.radar import crc16_batch, crc16_ccitt_false
+from rdbev_data.radar import CubeHeader, crc16_batch, crc16_ccitt_false, decode_cube_bytes
 from rdbev_data.radar._crc import CRC16_TABLE
-from rdbev_data.radar._kernels import fill_ranges, scatter_copy
+from rdbev_data.radar._cube import wire_layout
+from rdbev_data.radar._kernels import decode_pieces, fill_ranges, scatter_copy
 
 
 def test_crc_check_value():
@@ -80,4 +81,72 @@ def test_fill_ranges_matches_reference(size, ranges):
     want = got.copy()
     fill_ranges(got, start, length, np.uint8(0))
     fill_ranges_reference(want, start, length, 0)
+    assert np.array_equal(got, want)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    shape=st.tuples(st.integers(1, 3), st.integers(1, 3), st.integers(1, 4), st.integers(1, 5)),
+    order=st.permutations(range(4)),
+    real_first=st.booleans(),
+    big_endian=st.booleans(),
+    consistent=st.booleans(),
+    cuts=st.lists(st.integers(0, 200), max_size=6),
+    excess=st.integers(0, 3),
+    seed=st.integers(0, 1000),
+)
+def test_decode_pieces_matches_frame_buffer_reference(
+    shape, order, real_first, big_endian, consistent, cuts, excess, seed
+):
+    """One pass from pieces into the cube == copy into a frame buffer, then numpy decode."""
+    n_chirp, n_rx, n_range, n_doppler = shape
+    sizes = dict(zip(("chirp", "rx", "range", "doppler"), shape, strict=True))
+    names = [("chirp", "rx", "range", "doppler")[a] for a in order]
+    stride, step = {}, 4
+    for name in reversed(names):
+        stride[name] = step
+        step *= sizes[name]
+    volume = step
+    header = CubeHeader(
+        imag_offset=2 if real_first else 0,
+        real_offset=0 if real_first else 2,
+        range_stride=stride["range"],
+        doppler_stride=stride["doppler"],
+        rx_stride=stride["rx"],
+        chirp_stride=stride["chirp"] if consistent else -999,
+        n_range=n_range,
+        first_range_gate=0,
+        n_doppler=n_doppler,
+        n_rx=n_rx,
+        n_chirp=n_chirp,
+    )
+    rng = np.random.default_rng(seed)
+    wire = rng.integers(0, 256, volume + 4 * excess, dtype=np.uint8)
+    # element-aligned pieces, stored shuffled in a source buffer with junk between
+    bounds = sorted({0, volume + 4 * excess, *(4 * min(c, (volume // 4) + excess) for c in cuts)})
+    pieces = list(zip(bounds[:-1], bounds[1:], strict=True))
+    rng.shuffle(pieces)
+    src, src_start, length, dst_start, pos = [], [], [], [], 0
+    for a, b in pieces:
+        junk = rng.integers(0, 256, 3, dtype=np.uint8)
+        src += [junk, wire[a:b]]
+        src_start.append(pos + 3)
+        length.append(b - a)
+        dst_start.append(a)
+        pos += 3 + b - a
+    src = np.concatenate(src)
+    args = [np.array(v, dtype=np.int64) for v in (src_start, length, dst_start)]
+
+    raw = np.zeros(volume, dtype=np.uint8)
+    scatter_copy_reference(src, *args[:2], raw, args[2])
+    want, want_provenance = decode_cube_bytes(raw, header, little_endian=not big_endian)
+
+    dims, out_strides, real, imag, provenance = wire_layout(header)
+    got = np.full((n_chirp, n_rx, n_range, n_doppler, 2), 7, dtype=np.int16)
+    decode_pieces(src, *args, got.reshape(-1, 2), dims, out_strides, real, imag, big_endian)
+    assert (
+        provenance
+        == want_provenance
+        == ("strides" if consistent or n_chirp == 1 else "fallback-order")
+    )
     assert np.array_equal(got, want)
