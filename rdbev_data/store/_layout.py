@@ -128,10 +128,12 @@ class ArrayLayout:
 
 
 def _compressors(layout: ArrayLayout) -> list[Any]:
-    # Measured on synthetic int16 RD cubes (complex Gaussian noise plus point targets,
-    # 1.6 MB frames, see benchmarks/bench_store.py): blosc lz4 + bitshuffle writes as
-    # fast as no compression (less to write) and stores 1.3-1.8x smaller; zstd level 1
-    # gives the same size at about 2/3 of the speed.
+    # Measured with benchmarks/bench_store.py on radar-like int16 cubes (complex noise of
+    # std 16 / 256 counts plus point targets, 1.6 MB frames), CPU ms per frame written:
+    # blosc lz4 + bitshuffle 3.9 / 4.0 and 0.56 / 0.76 of the raw size; zstd level 1
+    # 6.3 / 4.6 at the same size; blosc lz4 + byte shuffle 5.4 / 5.8 at 0.75 / 0.82;
+    # no compression 3.3 / 3.0.  So compression costs about 1 ms per frame, 2% of a core
+    # at the radar's 18 Hz: the ingest is not bottlenecked by it.
     if layout.dtype == "int16":
         return [BloscCodec(cname="lz4", clevel=5, shuffle="bitshuffle", typesize=2)]
     if layout.dtype == "float32":
