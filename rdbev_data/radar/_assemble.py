@@ -52,13 +52,13 @@ from ._headers import (
     parse_port_header,
 )
 from ._kernels import decode_pieces, fill_ranges, scatter_copy
+from ._placement import RecentFrames, exclusive_cumsum, place_after_gap
 from ._stats import AssemblyStats
 
 __all__ = ["MAX_CUBE_BYTES", "CubeAssembler", "scan_headers"]
 
 _U32 = 0xFFFFFFFF
 MAX_CUBE_BYTES = 256 * 2**20  # larger cube headers are bad headers (reference cube: 1.6 MB)
-_RECENT_FRAMES = 128  # finished frame counters remembered per port, to spot late datagrams
 _LOST_LIMIT = 1024  # forward jumps beyond this are counted as resets, not lost frames
 _START_HEADERS = DEBUG_HEADER_SIZE + PORT_HEADER_SIZE + CUBE_HEADER_SIZE
 _FOOTER_HEADERS = DEBUG_HEADER_SIZE + PORT_HEADER_SIZE
@@ -119,35 +119,6 @@ class _Plan:
     duplicates: int = 0
 
 
-class _Recent:
-    """The last :data:`_RECENT_FRAMES` finished frame counters of a port (a set with
-    first-in first-out eviction)."""
-
-    def __init__(self) -> None:
-        self._order: deque[int] = deque()
-        self._members: set[int] = set()
-
-    def add(self, fc: int) -> None:
-        if fc in self._members:
-            return
-        self._order.append(fc)
-        self._members.add(fc)
-        if len(self._order) > _RECENT_FRAMES:
-            self._members.discard(self._order.popleft())
-
-    def __contains__(self, fc: object) -> bool:
-        return fc in self._members
-
-
-def _exclusive_cumsum(values: np.ndarray, first: int) -> np.ndarray:
-    out = np.empty_like(values)
-    if values.size:
-        out[0] = first
-        np.cumsum(values[:-1], out=out[1:])
-        out[1:] += first
-    return out
-
-
 class CubeAssembler:
     """Turn SMS datagram batches into :class:`~rdbev_data.records.CubeFrame` s.
 
@@ -185,7 +156,7 @@ class CubeAssembler:
         self._open: dict[tuple[int, int], _Frame] = {}
         self._queues: dict[int, deque[_Frame]] = {}
         self._newest: dict[int, int] = {}
-        self._recent: dict[int, _Recent] = {}  # frame counters finished lately, per port
+        self._recent: dict[int, RecentFrames] = {}  # frame counters finished lately, per port
         self._seq = 0
         self._scratch = np.empty(0, dtype=np.uint8)  # raw cube bytes, reused between frames
 
@@ -401,10 +372,10 @@ class CubeAssembler:
         src = ps[rows] + DEBUG_HEADER_SIZE
         volume = h.volume_bytes
         if not gap:
-            dst = _exclusive_cumsum(length, s_len)
+            dst = exclusive_cumsum(length, s_len)
             covered = s_len + int(length.sum()) >= volume
         else:
-            keep = _place_after_gap(keys, length, dfl[rows])
+            keep = place_after_gap(keys, length, dfl[rows])
             rows, keys, length, src = rows[keep[0]], keys[keep[0]], length[keep[0]], src[keep[0]]
             dst = keep[1] + s_len
             inside = np.minimum(dst + length, volume) - np.minimum(dst, volume)
@@ -427,7 +398,7 @@ class CubeAssembler:
     def _finish(self, f: _Frame, plan: _Plan | None = None) -> None:
         f.done = True
         del self._open[(f.port, f.frame_counter)]
-        self._recent.setdefault(f.port, _Recent()).add(f.frame_counter)
+        self._recent.setdefault(f.port, RecentFrames()).add(f.frame_counter)
         if plan is None:
             plan = self._plan(f)
         stats = self.stats.port(f.port)
@@ -539,24 +510,6 @@ def _add_counts(target: dict[int, int], values: np.ndarray) -> None:
     keys, counts = np.unique(values, return_counts=True)
     for k, c in zip(keys.tolist(), counts.tolist(), strict=True):
         target[int(k)] = target.get(int(k), 0) + int(c)
-
-
-def _place_after_gap(
-    keys: np.ndarray, length: np.ndarray, dflag: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """(kept rows mask, offsets after the start's data) for data with counter gaps.
-
-    When all full data datagrams have one size u (and none is longer), datagram k
-    starts at (k - 1) * u; otherwise only the gap-free prefix is placed.
-    """
-    sizes = np.unique(length[dflag == DebugFlag.DATA])
-    if sizes.size == 1 and bool((length <= sizes[0]).all()):
-        return np.ones(keys.size, dtype=bool), (keys - 1) * int(sizes[0])
-    consecutive = keys == np.arange(1, keys.size + 1)
-    n_ok = keys.size if consecutive.all() else int(np.argmin(consecutive))
-    keep = np.zeros(keys.size, dtype=bool)
-    keep[:n_ok] = True
-    return keep, _exclusive_cumsum(length[keep], 0)
 
 
 def _payload(edge: _Edge, data: np.ndarray, size: int) -> bytes:
