@@ -18,7 +18,6 @@ __all__ = [
     "attrs_of",
     "corrupt_error",
     "get_array",
-    "get_group",
 ]
 
 
@@ -34,17 +33,6 @@ def get_array(group: zarr.Group, path: str, where: str) -> zarr.Array:
         raise DatasetError(f"{where}: {path} is missing; run `rdbev validate`") from None
     if not isinstance(node, zarr.Array):
         raise DatasetError(f"{where}: {path} is a group, expected an array")
-    return node
-
-
-def get_group(group: zarr.Group, path: str, where: str) -> zarr.Group:
-    """The group at ``path`` in ``group``; a missing node or an array is a DatasetError."""
-    try:
-        node = group[path]
-    except KeyError:
-        raise DatasetError(f"{where}: {path} is missing; run `rdbev validate`") from None
-    if not isinstance(node, zarr.Group):
-        raise DatasetError(f"{where}: {path} is an array, expected a group")
     return node
 
 

@@ -20,7 +20,8 @@ from typing import Any
 
 from zarr.codecs import BloscCodec, BytesCodec, Crc32cCodec, ShardingCodec, ZstdCodec
 
-from ..errors import DatasetError
+from ..config import format_res
+from ..errors import DatasetError, LabelError
 
 __all__ = [
     "CUBE_DIMS",
@@ -34,10 +35,8 @@ __all__ = [
     "ArrayLayout",
     "Limits",
     "check_cube_shape",
-    "labels_path",
     "parse_label_key",
     "parse_sequence_id",
-    "sequence_path",
     "temp_name",
 ]
 
@@ -180,9 +179,6 @@ def parse_label_key(value: object, *, strict: bool = False) -> str:
 
     With ``strict`` (when writing), text must already be canonical ("0.35", not "0.350").
     """
-    from ..config import format_res
-    from ..errors import LabelError
-
     try:
         res_m = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
@@ -195,14 +191,6 @@ def parse_label_key(value: object, *, strict: bool = False) -> str:
     if strict and isinstance(value, str) and value != key:
         raise LabelError(f"invalid label key {value!r}: write it as {key!r}")
     return key
-
-
-def sequence_path(seq_id: str) -> str:
-    return f"{SEQUENCES}/{parse_sequence_id(seq_id)}"
-
-
-def labels_path(seq_id: str, res_key: str) -> str:
-    return f"{sequence_path(seq_id)}/{LABELS}/{res_key}"
 
 
 def temp_name(name: str, pid: int) -> str:
