@@ -75,6 +75,13 @@ def _print_report(report: SimReport, elapsed_s: float) -> None:
     show_default=True,
     help="Fire every N-th LiDAR azimuth step only (a lighter scan; 1 = the real scanner).",
 )
+@click.option(
+    "--workers",
+    type=int,
+    default=1,
+    show_default=True,
+    help="Simulate sequences in this many processes (same output as 1).",
+)
 @click.option("--overwrite", is_flag=True, help="Replace logs already in OUT.")
 @click.option("--json", "json_path", help="Write the report as JSON to this file ('-' for stdout).")
 @reports_errors
@@ -87,6 +94,7 @@ def command(
     faults: str | None,
     rig: str | None,
     lidar_decimation: int,
+    workers: int,
     overwrite: bool,
     json_path: str | None,
 ) -> None:
@@ -116,6 +124,9 @@ def command(
                 tasks[info["seq_id"]] = bar.add_task(f"simulating {info['seq_id']}", total=total)
             elif event in ("radar", "lidar"):
                 bar.advance(tasks[info["seq_id"]])
+            elif event == "sequence_done":
+                task = tasks[info["report"].seq_id]
+                bar.update(task, completed=bar.tasks[task].total or 0)
 
         report = simulate(
             out,
@@ -127,6 +138,7 @@ def command(
             rig=rig_config,
             options=options,
             overwrite=overwrite,
+            workers=workers,
             progress=progress,
         )
     elapsed = time.perf_counter() - start

@@ -40,7 +40,7 @@ from ._kernels import (
     quantize_cube,
 )
 
-__all__ = ["CubeStats", "RadarModel", "RadarSimOptions", "Scatterers"]
+__all__ = ["CubeStats", "RadarModel", "RadarSimOptions", "Scatterers", "gaussian_pair"]
 
 _INT16_MAX = 32767
 _SCATTERER_FIELDS = (
@@ -51,6 +51,18 @@ _SCATTERER_FIELDS = (
     "phase_rad",
     "owner",
 )
+
+
+def gaussian_pair(
+    rng: np.random.Generator, shape: tuple[int, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Two float32 arrays of independent standard normal samples (Box-Muller: in float32
+    it is over twice as fast as the generator's own normals, and thermal noise is the
+    largest single cost of a cube)."""
+    u = rng.random((2, *shape), dtype=np.float32)
+    radius = np.sqrt(np.float32(-2.0) * np.log1p(-u[0]))
+    angle = np.float32(2 * np.pi) * u[1]
+    return radius * np.cos(angle), radius * np.sin(angle)
 
 
 @dataclass(frozen=True)
@@ -285,8 +297,7 @@ class RadarModel:
             dt.half,
         )
         if opts.noise_rms_counts > 0:
-            noise_re = rng.standard_normal(re.shape, dtype=np.float32)
-            noise_im = rng.standard_normal(re.shape, dtype=np.float32)
+            noise_re, noise_im = gaussian_pair(rng, re.shape)
         else:
             noise_re = noise_im = np.zeros_like(re)
         out = np.empty((n_ch, cfg.n_range, cfg.n_doppler, 2), np.int16)

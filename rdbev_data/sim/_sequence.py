@@ -29,7 +29,14 @@ from ._radar_scene import SceneScatterers
 from ._scene import Scene, SceneOptions, make_scene
 from ._truth import TruthFrame, truth_frame
 
-__all__ = ["LidarEvent", "RadarEvent", "SequenceSim", "SimOptions", "simulate_sequence"]
+__all__ = [
+    "LidarEvent",
+    "RadarEvent",
+    "SequenceSim",
+    "SimOptions",
+    "frame_count",
+    "simulate_sequence",
+]
 
 # 2024-05-01T10:00:00Z: logs carry plausible wall-clock times, never the real clock.
 _DEFAULT_START_NS = 1_714_557_600_000_000_000
@@ -50,6 +57,8 @@ class SimOptions:
 
     ``sequence_gap_s`` separates the start times of consecutive sequences.
     ``radar_offset_s`` puts radar frames out of phase with LiDAR scans.
+    ``mcap_compression``: chunk compression of MCAP logs (lz4 by default: zstd makes
+    files about a third smaller but doubles the cost of writing them).
     """
 
     scene: SceneOptions = field(default_factory=SceneOptions)
@@ -66,6 +75,7 @@ class SimOptions:
     radar_topic: str = "/radar/packets"
     lidar_topic: str = "/lidar/points"
     rosbag2_storage: str = "sqlite3"
+    mcap_compression: str = "lz4"
 
     def __post_init__(self) -> None:
         if self.sequence_gap_s <= 0:
@@ -93,7 +103,8 @@ class LidarEvent:
     truth: TruthFrame | None = None
 
 
-def _frame_count(seconds: float, rate_hz: float) -> int:
+def frame_count(seconds: float, rate_hz: float) -> int:
+    """Frames of a ``rate_hz`` sensor in a sequence of ``seconds`` (whole frames)."""
     return int(math.floor(seconds * rate_hz + 1e-9))
 
 
@@ -126,8 +137,8 @@ class SequenceSim:
         self.radar = RadarModel(self.rig.radar, self.options.radar)
         self.lidar = LidarModel(self.rig.lidar, self.options.lidar)
         self.scatterers = SceneScatterers(self.scene, self.radar)
-        self.n_radar = _frame_count(self.seconds, self.rig.radar.frame_rate_hz)
-        self.n_lidar = _frame_count(self.seconds, self.rig.lidar.frame_rate_hz)
+        self.n_radar = frame_count(self.seconds, self.rig.radar.frame_rate_hz)
+        self.n_lidar = frame_count(self.seconds, self.rig.lidar.frame_rate_hz)
         self.start_ns = self.options.start_ns + int(
             round(index * self.options.sequence_gap_s * 1e9)
         )

@@ -31,7 +31,7 @@ import numpy as np
 from ..config import RigConfig, default_rig, rig_to_toml
 from ..errors import SimError
 from ._objects import SurfaceClass
-from ._sequence import LidarEvent, RadarEvent, SequenceSim, SimOptions
+from ._sequence import LidarEvent, RadarEvent, SequenceSim, SimOptions, frame_count
 from ._truth import TruthWriter
 
 __all__ = ["FORMATS", "ProgressFn", "SequenceReport", "SimReport", "simulate"]
@@ -130,10 +130,16 @@ class _SequenceLog:
         if fmt == "pcap":
             paths[0].parent.mkdir(parents=True, exist_ok=True)
             self.radar = LogWriter(paths[0], "pcap", overwrite=overwrite)
-            self.lidar = LogWriter(paths[1], "mcap", overwrite=overwrite)
+            self.lidar = LogWriter(
+                paths[1], "mcap", compression=options.mcap_compression, overwrite=overwrite
+            )
         else:
             self.radar = self.lidar = LogWriter(
-                paths[0], fmt, storage=options.rosbag2_storage, overwrite=overwrite
+                paths[0],
+                fmt,
+                storage=options.rosbag2_storage,
+                compression=options.mcap_compression,
+                overwrite=overwrite,
             )
             self.radar.add_stream(options.radar_topic, PACKET_MSGTYPE)
         self.lidar.add_stream(options.lidar_topic, POINTCLOUD2_MSGTYPE)
@@ -258,6 +264,23 @@ def _simulate_one(
     )
 
 
+def _sequence_task(
+    index: int,
+    seconds: float,
+    seed: int,
+    rig: RigConfig,
+    options: SimOptions,
+    out: Path,
+    fmt: str,
+    faults: Any,
+    overwrite: bool,
+    progress: ProgressFn = _noop,
+) -> SequenceReport:
+    """Simulate and write one sequence (a top-level function, so processes can run it)."""
+    sim = SequenceSim(index, seconds=seconds, seed=seed, rig=rig, options=options)
+    return _simulate_one(sim, out, fmt, faults, overwrite, progress)
+
+
 def simulate(
     out_dir: str | Path,
     *,
@@ -269,6 +292,7 @@ def simulate(
     rig: RigConfig | None = None,
     options: SimOptions | None = None,
     overwrite: bool = False,
+    workers: int = 1,
     progress: ProgressFn | None = None,
 ) -> SimReport:
     """Simulate ``sequences`` drives of ``seconds`` each and write them as ``fmt`` logs
@@ -278,6 +302,8 @@ def simulate(
     datagrams (the report counts what was injected).  ``progress(event, info)`` is called
     with ``"sequence"`` (info: seq_id, index, radar_frames, lidar_scans), then
     ``"radar"`` / ``"lidar"`` per frame, then ``"sequence_done"`` (info: report).
+    ``workers`` > 1 simulates sequences in that many processes (same bytes as one
+    worker; progress then comes per sequence only, without the per-frame events).
     """
     if fmt not in FORMATS:
         raise SimError(f"format {fmt!r} is not supported; use one of {', '.join(FORMATS)}")
@@ -306,20 +332,45 @@ def simulate(
         str(rig_path.relative_to(out)),
         asdict(faults) if faults is not None else None,
     )
-    for index in range(sequences):
-        sim = SequenceSim(index, seconds=seconds, seed=seed, rig=rig, options=opts)
-        notify(
-            "sequence",
-            {
-                "seq_id": sim.seq_id,
-                "index": index,
-                "radar_frames": sim.n_radar,
-                "lidar_scans": sim.n_lidar,
-            },
-        )
-        seq_report = _simulate_one(sim, out, fmt, faults, overwrite, notify)
-        report.sequences.append(seq_report)
-        notify("sequence_done", {"report": seq_report})
+    if workers < 1:
+        raise SimError(f"workers = {workers!r} must be >= 1")
+    n_radar = frame_count(seconds, rig.radar.frame_rate_hz)
+    n_lidar = frame_count(seconds, rig.lidar.frame_rate_hz)
+    tasks = [(i, seconds, seed, rig, opts, out, fmt, faults, overwrite) for i in range(sequences)]
+    if workers == 1:
+        for task in tasks:
+            notify(
+                "sequence",
+                {
+                    "seq_id": f"seq_{task[0]:04d}",
+                    "index": task[0],
+                    "radar_frames": n_radar,
+                    "lidar_scans": n_lidar,
+                },
+            )
+            seq_report = _sequence_task(*task, progress=notify)
+            report.sequences.append(seq_report)
+            notify("sequence_done", {"report": seq_report})
+    else:
+        from ..parallel import make_executor
+
+        for task in tasks:  # frames are counted when a whole sequence is back
+            notify(
+                "sequence",
+                {
+                    "seq_id": f"seq_{task[0]:04d}",
+                    "index": task[0],
+                    "radar_frames": n_radar,
+                    "lidar_scans": n_lidar,
+                },
+            )
+        executor = make_executor(min(workers, sequences))
+        try:
+            for seq_report in executor.map(_sequence_task, tasks):
+                report.sequences.append(seq_report)
+                notify("sequence_done", {"report": seq_report})
+        finally:
+            executor.close()
     (out / "simulation.json").write_text(
         json.dumps(report.to_dict(), indent=2) + "\n", encoding="utf-8"
     )
