@@ -12,6 +12,7 @@ M_sup = state >= 2.  :func:`label_frame` and :class:`FrameLabeler` compose these
 definitions (bins, ties, traversal) are in the docstring of ``_kernels``.
 """
 
+from ._build import LABEL_ALGORITHM, LabelsReport, SequenceLabelStats, build_labels
 from ._frame import FrameLabeler, FrameLabels, LabelCounters, label_frame
 from ._ground import MAX_PLANE_TILT_DEG, GroundModel, fit_ground_plane, ground_mask, ground_model
 from ._hfov import hfov_arc, hfov_mask, radar_polar_grid
@@ -32,6 +33,7 @@ from ._kernels import (
 
 __all__ = [
     "ATAN_LUT_SIZE",
+    "LABEL_ALGORITHM",
     "MAX_PLANE_TILT_DEG",
     "MIN_RANGE_M",
     "STATE_FREE",
@@ -43,7 +45,10 @@ __all__ = [
     "FrameLabels",
     "GroundModel",
     "LabelCounters",
+    "LabelsReport",
+    "SequenceLabelStats",
     "bin_table",
+    "build_labels",
     "compose_states",
     "fit_ground_plane",
     "ground_mask",

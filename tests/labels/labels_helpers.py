@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rdbev_data.config import GridSpec, LabelConfig
+from rdbev_data.config import GridSpec, LabelConfig, RadarConfig, RigConfig, SplitConfig, SyncConfig
 from rdbev_data.labels import (
     bin_table,
     compose_states,
@@ -19,6 +19,7 @@ from rdbev_data.labels import (
     ray_ends,
     scan_points,
 )
+from rdbev_data.store import DatasetWriter
 
 SHARED_DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 VLS128_BAG = SHARED_DATA / "vls128_nebula" / "1614315746471294674_0.db3"
@@ -141,3 +142,47 @@ def vls128_scans() -> tuple[np.ndarray, ...]:
     except ImportError:
         pytest.skip("velodyne-decoder is not installed; it decodes the real VLS-128 scans")
     return _vls128_scans()
+
+
+# A small dataset with synthetic LiDAR scenes (tests/labels/conftest.py copies it).
+
+CUBE_SHAPE = (2, 8, 4, 4, 2)
+SEQUENCES = {"seq-a": (6, "train"), "seq-b": (4, "train"), "seq-c": (3, "val")}
+SOURCES = [{"path": "logs/drive.mcap", "format": "mcap", "size_bytes": 1, "sha256": "00" * 32}]
+
+
+def scene(seq: int, i: int) -> np.ndarray:
+    """A LiDAR frame: ground rings and three boxes that move from frame to frame."""
+    rng = np.random.default_rng(100 * seq + i)
+    azimuth = rng.uniform(-np.pi, np.pi, 4000)
+    radius = rng.uniform(3, 50, 4000)
+    ground = np.c_[radius * np.cos(azimuth), radius * np.sin(azimuth), rng.normal(-1.9, 0.05, 4000)]
+    boxes = []
+    for cx, cy in ((12.0 + i, -3.0 + seq), (25.0, 6.0 - i), (40.0 - 2 * seq, -12.0)):
+        n = 300
+        boxes.append(
+            np.c_[
+                rng.uniform(cx, cx + 2, n), rng.uniform(cy, cy + 1.5, n), rng.uniform(-1.5, 0.5, n)
+            ]
+        )
+    xyz = np.concatenate([ground, *boxes])
+    return np.c_[xyz, rng.uniform(0, 100, xyz.shape[0])].astype(np.float32)
+
+
+def write_labels_dataset(path: Path) -> Path:
+    rig = RigConfig(radar=RadarConfig(n_range=CUBE_SHAPE[2], n_doppler=CUBE_SHAPE[3]))
+    writer = DatasetWriter(path, rig=rig, sync=SyncConfig(), split=SplitConfig(), sources=SOURCES)
+    for seq, (seq_id, (n, _)) in enumerate(SEQUENCES.items()):
+        with writer.sequence_writer(seq_id, source="logs/drive.mcap") as seq_writer:
+            for i in range(n):
+                t = 10**9 + seq * 10**10 + i * 10**8
+                seq_writer.append(
+                    cube=np.zeros(CUBE_SHAPE, np.int16),
+                    radar_time_ns=t,
+                    sensor_time=i,
+                    frame_counter=i,
+                    points=scene(seq, i),
+                    lidar_time_ns=t,
+                )
+    writer.finalize({seq_id: split for seq_id, (_, split) in SEQUENCES.items()}, {})
+    return path
