@@ -69,7 +69,7 @@ def gaussian_pair(
 class RadarSimOptions:
     """Radar model knobs (amplitudes in int16 counts per real/imag component)."""
 
-    amplitude_1m2_10m: float = 120.0
+    amplitude_1m2_10m: float = 250.0
     noise_rms_counts: float = 2.0
     sidelobe_tolerance: float = 0.1
     oversample: int = 16

@@ -353,6 +353,10 @@ _RIGHT = _Side(-1.0, -3.1, -4.7, -5.8, -8.5, -10.5, -11.5)
 _LEFT = _Side(1.0, 7.3, 9.2, 10.2, 12.8, 14.8, 15.8)
 
 
+# length, depth, height (m) of street furniture
+_FURNITURE = ((0.6, 0.6, 1.1), (1.2, 0.8, 1.3), (1.8, 0.5, 0.5), (0.2, 0.2, 0.9))
+
+
 def _place_row(
     rng: np.random.Generator, s_lo: float, s_hi: float, gap: tuple[float, float], fill: float
 ) -> list[float]:
@@ -399,7 +403,7 @@ def make_scene(
         shapes.append((shape, motion, micro))
 
     # Parked cars: right parking lane densely, left side sparsely.
-    for side_l, fill in ((_RIGHT.parking, 0.55), (_LEFT.parking, 0.3)):
+    for side_l, fill in ((_RIGHT.parking, 0.65), (_LEFT.parking, 0.4)):
         for s in _place_row(rng, 6.0, s_end, (5.5, 14.0), fill):
             length = rng.uniform(3.8, 4.9)
             yaw = rng.normal(0, 0.04) + (math.pi if rng.random() < 0.3 else 0.0)
@@ -439,6 +443,11 @@ def make_scene(
         # Street lights and sign posts at the kerb.
         for s in _place_row(rng, 3.0, s_end, (18.0, 35.0), 0.9):
             add(pole(rng, rng.uniform(4.0, 8.0), rng.uniform(0.07, 0.14)), Motion(s, side.poles))
+        # Street furniture on the sidewalk: bins, boxes, benches, bollards.
+        for s in _place_row(rng, 3.0, s_end, (8.0, 25.0), 0.5):
+            size = _FURNITURE[int(rng.integers(len(_FURNITURE)))]
+            lat = side.sidewalk + side.sign * rng.uniform(0.3, 1.0)
+            add(building(*size), Motion(s, float(lat), 0.0, rng.normal(0, 0.2)))
         # Trees and bushes behind the sidewalk, then walls, then buildings.
         for s in _place_row(rng, 0.0, s_end, (7.0, 20.0), 0.6):
             lat = side.green + side.sign * rng.uniform(-1.0, 1.0)

@@ -311,6 +311,8 @@ def simulate(
         raise SimError(f"sequences = {sequences!r} must be an integer >= 1")
     if not seconds > 0:
         raise SimError(f"seconds = {seconds!r} must be > 0")
+    if not isinstance(workers, int) or workers < 1:
+        raise SimError(f"workers = {workers!r} must be an integer >= 1")
     rig = rig or default_rig()
     opts = options or SimOptions()
     notify = progress or _noop
@@ -332,8 +334,6 @@ def simulate(
         str(rig_path.relative_to(out)),
         asdict(faults) if faults is not None else None,
     )
-    if workers < 1:
-        raise SimError(f"workers = {workers!r} must be >= 1")
     n_radar = frame_count(seconds, rig.radar.frame_rate_hz)
     n_lidar = frame_count(seconds, rig.lidar.frame_rate_hz)
     tasks = [(i, seconds, seed, rig, opts, out, fmt, faults, overwrite) for i in range(sequences)]

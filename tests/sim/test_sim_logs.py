@@ -211,3 +211,27 @@ def test_progress_reports_every_frame(tmp_path: Path) -> None:
     assert events.count("sequence") == 2 and events.count("sequence_done") == 2
     # 0.12 s: 2 radar frames (18 Hz) and 1 LiDAR scan (10 Hz) per sequence
     assert events.count("radar") == 2 * 2 and events.count("lidar") == 2 * 1
+
+
+@pytest.mark.slow
+def test_workers_write_the_same_bytes(tmp_path: Path) -> None:
+    serial = simulate(tmp_path / "one", sequences=2, seconds=0.12, rig=SMALL_RIG, options=LIGHT)
+    events: list[str] = []
+    parallel = simulate(
+        tmp_path / "two",
+        sequences=2,
+        seconds=0.12,
+        rig=SMALL_RIG,
+        options=LIGHT,
+        workers=2,
+        progress=lambda event, info: events.append(event),
+    )
+    one, two = _hashes(tmp_path / "one"), _hashes(tmp_path / "two")
+    assert {k: v for k, v in one.items() if k != "simulation.json"} == {
+        k: v for k, v in two.items() if k != "simulation.json"
+    }
+    assert [s.to_dict() for s in serial.sequences] == [s.to_dict() for s in parallel.sequences]
+    assert events == ["sequence", "sequence", "sequence_done", "sequence_done"]
+    with pytest.raises(SimError, match="workers = 0"):
+        simulate(tmp_path / "three", sequences=1, seconds=0.12, workers=0)
+    assert not (tmp_path / "three").exists()  # arguments are checked before writing
