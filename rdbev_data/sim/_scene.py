@@ -53,13 +53,21 @@ __all__ = [
 
 @dataclass(frozen=True)
 class SceneOptions:
-    """Knobs of the scene generator (speeds in m/s, distances in metres)."""
+    """Knobs of the scene generator (speeds in m/s, distances in metres).
+
+    The terrain is a grade of up to ``max_grade`` (the ego tilts with it) plus long
+    hills of up to ``undulation_m`` amplitude; with the default wavelengths the ground
+    stays within about 0.1 m of the LiDAR's ground plane over the 60 m label grid, as
+    height-threshold ground removal assumes (short hills would put far ground above the
+    threshold and label it occupied).
+    """
 
     ego_speed_mps: tuple[float, float] = (2.0, 7.0)
     curve_probability: float = 0.5
     min_curve_radius_m: float = 120.0
     max_grade: float = 0.02
-    undulation_m: float = 0.08
+    undulation_m: float = 0.5
+    undulation_wavelength_m: tuple[float, float] = (600.0, 1200.0)
     ahead_m: float = 70.0
 
     def __post_init__(self) -> None:
@@ -385,7 +393,7 @@ def make_scene(
         )
     road = Road(curvature)
     grade = rng.uniform(-opts.max_grade, opts.max_grade, 2) * np.array([1.0, 0.5])
-    wavelength = rng.uniform(40.0, 90.0)
+    wavelength = rng.uniform(*opts.undulation_wavelength_m)
     direction = rng.uniform(0, 2 * math.pi)
     terrain = Terrain(
         (float(grade[0]), float(grade[1])),

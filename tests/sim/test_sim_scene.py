@@ -174,3 +174,18 @@ def test_default_scenes_do_not_clip_and_sit_on_the_noise_floor(seed: int) -> Non
         assert np.mean(np.abs(values) <= 4) > 0.9
         assert 0.4 < np.mean(np.abs(values) <= 1) < 0.65
         assert event.stats.n_scatterers > 500
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_ground_stays_near_the_lidar_ground_plane(seed: int) -> None:
+    scene = make_scene(np.random.default_rng(seed), 10.0, 1.9)
+    x, y = np.meshgrid(np.linspace(0, 60, 31), np.linspace(-38, 38, 39), indexing="ij")
+    for t in (0.0, 5.0, 10.0):
+        pose = scene.lidar_pose(t)
+        world_xy = pose.apply(np.stack([x.ravel(), y.ravel(), np.full(x.size, -1.9)], 1))
+        ground = np.stack(
+            [world_xy[:, 0], world_xy[:, 1], scene.terrain.height(world_xy[:, 0], world_xy[:, 1])],
+            1,
+        )
+        z = pose.apply_inverse(ground)[:, 2]
+        assert np.abs(z + 1.9).max() < 0.15  # well below the -1.6 m ground threshold
