@@ -1,6 +1,7 @@
 """A spinning multi-beam LiDAR (Velodyne Alpha Prime-like) by ray casting.
 
-``n_channels`` beams evenly spread over [elevation_min, elevation_max] fire at every
+``n_channels`` beams over [elevation_min, elevation_max] (half of them in a dense band
+around the horizon) fire at every
 ``azimuth_step_deg`` of a clockwise rotation that starts behind the sensor; one rotation
 is one scan (``frame_rate_hz``).  Every ray of a scan is cast in one open3d call against
 the scene frozen at the scan's stamp (moving objects do not smear within a scan).
@@ -25,7 +26,7 @@ from ..errors import SimError
 from ._geometry import Pose
 from ._scene import Scene, Snapshot
 
-__all__ = ["LidarModel", "LidarScan", "LidarSimOptions"]
+__all__ = ["LidarModel", "LidarScan", "LidarSimOptions", "beam_elevations_deg"]
 
 _MIN_RANGE_M = 0.8
 
@@ -33,15 +34,26 @@ _MIN_RANGE_M = 0.8
 @dataclass(frozen=True)
 class LidarSimOptions:
     """LiDAR model knobs.  ``azimuth_decimation`` > 1 fires every n-th azimuth step only
-    (a lighter scan for tests; the default is the real scanner)."""
+    (a lighter scan for tests; the default is the real scanner).  ``dense_fraction`` of
+    the beams are packed into ``dense_band_deg`` around the horizon, as on the Alpha
+    Prime (fine vertical resolution where the road is far away), the rest spread evenly
+    over the remaining elevations; ``dense_fraction=0`` spaces all beams evenly."""
 
     azimuth_decimation: int = 1
     range_noise_m: float = 0.015
     intensity_noise: float = 2.0
     range_at_10pct_m: float = 220.0
     latency_s: float = 0.005
+    dense_band_deg: tuple[float, float] = (-6.0, 2.0)
+    dense_fraction: float = 0.5
 
     def __post_init__(self) -> None:
+        lo, hi = self.dense_band_deg
+        if not (lo < hi and 0.0 <= self.dense_fraction < 1.0):
+            raise SimError(
+                f"lidar dense_band_deg = {self.dense_band_deg!r} and dense_fraction = "
+                f"{self.dense_fraction!r} must be a band low < high and a fraction in [0, 1)"
+            )
         if not isinstance(self.azimuth_decimation, int) or self.azimuth_decimation < 1:
             raise SimError(
                 f"lidar azimuth_decimation = {self.azimuth_decimation!r} must be an integer >= 1"
@@ -78,6 +90,25 @@ class LidarScan:
         return int(self.x.shape[0])
 
 
+def beam_elevations_deg(config: LidarConfig, options: LidarSimOptions) -> np.ndarray:
+    """Ascending float64 (n_channels,) beam elevations (ring i has the i-th)."""
+    lo, hi = config.elevation_min_deg, config.elevation_max_deg
+    n = config.n_channels
+    band_lo, band_hi = max(options.dense_band_deg[0], lo), min(options.dense_band_deg[1], hi)
+    n_dense = int(round(n * options.dense_fraction)) if band_lo < band_hi else 0
+    if n_dense == 0 or n - n_dense < 2:
+        return np.linspace(lo, hi, n)
+    below, above = band_lo - lo, hi - band_hi
+    n_below = int(round((n - n_dense) * below / max(below + above, 1e-9)))
+    n_above = n - n_dense - n_below
+    parts = [
+        np.linspace(lo, band_lo, n_below, endpoint=False),
+        np.linspace(band_lo, band_hi, n_dense, endpoint=False),
+        np.linspace(band_hi, hi, n_above + 1)[1:] if n_above else np.zeros(0),
+    ]
+    return np.concatenate(parts)
+
+
 class LidarModel:
     """Ray directions of one scan, computed once, and the return model."""
 
@@ -92,9 +123,7 @@ class LidarModel:
                 "give no rays; use a step below 360 and at least one channel"
             )
         self.n_columns = n_columns
-        self.elevation_rad = np.deg2rad(
-            np.linspace(config.elevation_min_deg, config.elevation_max_deg, config.n_channels)
-        )
+        self.elevation_rad = np.deg2rad(beam_elevations_deg(config, self.options))
         self.azimuth_rad = math.pi - 2 * math.pi * np.arange(n_columns) / n_columns
         az, el = np.meshgrid(self.azimuth_rad, self.elevation_rad, indexing="ij")  # firing order
         directions = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1)

@@ -64,8 +64,9 @@ class Material:
 
 
 MATERIALS: dict[SurfaceClass, Material] = {
-    # Asphalt: dark for the LiDAR, weak and grazing for the radar.
-    SurfaceClass.GROUND: Material(0.18, 0.05, 1.0, 0.7),
+    # Asphalt: returns to the LiDAR out to about 60 m at 1.9 m height, weak and grazing
+    # for the radar.
+    SurfaceClass.GROUND: Material(0.25, 0.05, 1.0, 0.7),
     SurfaceClass.VEHICLE: Material(0.5, 2.0, 6.0, 6.0),
     SurfaceClass.STRUCTURE: Material(0.4, 0.4, 2.0, 1.2),
     SurfaceClass.POLE: Material(0.6, 2.0, 2.0, 25.0),

@@ -174,3 +174,21 @@ def test_truth_frame_and_file(tmp_path) -> None:
     assert data["grid"].tolist() == [0.5, 0.0, 60.0, -38.0, 38.0]
     assert data["class_names"][SurfaceClass.VEHICLE] == "vehicle"
     assert data["lidar_pose_world"].shape == (2, 4, 4)
+
+
+def test_beams_are_dense_around_the_horizon() -> None:
+    from rdbev_data.sim._lidar import beam_elevations_deg
+
+    el = beam_elevations_deg(CFG, LidarSimOptions())
+    assert len(el) == 128 and np.all(np.diff(el) > 0)
+    assert el[0] == -25.0 and el[-1] == 15.0
+    band = (el >= -6.0) & (el < 2.0)
+    assert band.sum() == 64 and np.diff(el[band]).max() < 0.13
+    # rings reach the ground at every few metres out to the 60 m grid edge
+    ground_m = 1.9 / np.tan(np.radians(-el[el < 0]))
+    far = np.sort(ground_m[(ground_m > 30) & (ground_m < 70)])
+    assert far.max() > 60 and np.diff(far).max() < 6
+    even = beam_elevations_deg(CFG, LidarSimOptions(dense_fraction=0.0))
+    assert np.allclose(np.diff(even), 40 / 127)
+    with pytest.raises(SimError, match="dense_band_deg"):
+        LidarSimOptions(dense_band_deg=(2.0, -6.0))
