@@ -9,7 +9,10 @@ Output layout of ``simulate(OUT, ...)``:
   ``sensor_msgs/msg/PointCloud2`` on ``/lidar/points``.
 - ``OUT/rig.toml``: the rig, for ``rdbev ingest OUT/* --rig OUT/rig.toml``.
 - ``OUT/truth/seq_XXXX.npz``: occupancy truth per LiDAR scan (:mod:`._truth`).
-- ``OUT/simulation.json``: the report (what was simulated and injected).
+- ``OUT/simulation.json``: the report (what was simulated and injected), written last.
+
+Each sequence is written under ``OUT/.partial/`` and moved into place when complete, so
+an interrupted run leaves no half log that looks whole (rerun with ``overwrite``).
 
 Datagrams of a frame arrive back to back at the link rate after the frame's receive
 time; the message counter runs on across frames and wraps at 65536.  Messages are
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import heapq
 import json
+import shutil
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -43,6 +47,8 @@ POINTCLOUD2_MSGTYPE = "sensor_msgs/msg/PointCloud2"
 _WIRE_OVERHEAD_BYTES = 66
 
 ProgressFn = Callable[[str, dict[str, Any]], None]
+# Sequences are written here and moved into the output folder when complete.
+STAGING_DIR = ".partial"
 
 
 @dataclass
@@ -120,7 +126,7 @@ def _log_paths(out: Path, seq_id: str, fmt: str) -> list[Path]:
 class _SequenceLog:
     """The open writer(s) of one sequence, fed in receive-time order through a heap."""
 
-    def __init__(self, paths: list[Path], fmt: str, options: SimOptions, overwrite: bool) -> None:
+    def __init__(self, paths: list[Path], fmt: str, options: SimOptions) -> None:
         from ..sources import LogWriter
 
         self.fmt = fmt
@@ -129,17 +135,14 @@ class _SequenceLog:
         self._order = 0
         if fmt == "pcap":
             paths[0].parent.mkdir(parents=True, exist_ok=True)
-            self.radar = LogWriter(paths[0], "pcap", overwrite=overwrite)
-            self.lidar = LogWriter(
-                paths[1], "mcap", compression=options.mcap_compression, overwrite=overwrite
-            )
+            self.radar = LogWriter(paths[0], "pcap")
+            self.lidar = LogWriter(paths[1], "mcap", compression=options.mcap_compression)
         else:
             self.radar = self.lidar = LogWriter(
                 paths[0],
                 fmt,
                 storage=options.rosbag2_storage,
                 compression=options.mcap_compression,
-                overwrite=overwrite,
             )
             self.radar.add_stream(options.radar_topic, PACKET_MSGTYPE)
         self.lidar.add_stream(options.lidar_topic, POINTCLOUD2_MSGTYPE)
@@ -179,6 +182,29 @@ class _SequenceLog:
             self.lidar.close()
 
 
+def _publish(staging: Path, seq_id: str, fmt: str, out: Path, overwrite: bool) -> None:
+    """Move a finished sequence's log(s) from the staging folder into ``out``, so an
+    interrupted run never leaves a log that looks complete."""
+    top = _log_paths(staging, seq_id, fmt)[0].relative_to(staging).parts[0]
+    target = out / top
+    if target.exists():
+        if not overwrite:
+            raise SimError(f"{str(target)!r} exists; pass --overwrite or choose an empty folder")
+        if target.is_dir():
+            names = {p.name for p in target.iterdir()}
+            ours = "metadata.yaml" in names or names <= {"radar.pcap", "lidar.mcap"}
+            if not ours:
+                raise SimError(
+                    f"{str(target)!r} is a folder that is not a simulated log; "
+                    "move it away before simulating into this folder"
+                )
+            shutil.rmtree(target)
+        else:
+            target.unlink()
+    (staging / top).replace(target)
+    staging.rmdir()
+
+
 def datagram_times_ns(start_ns: int, datagrams: list[bytes], link_bits_per_s: float) -> np.ndarray:
     """int64 receive times of datagrams sent back to back from ``start_ns``."""
     sizes = np.array([len(d) + _WIRE_OVERHEAD_BYTES for d in datagrams], np.float64)
@@ -195,12 +221,17 @@ def _simulate_one(
 
     opts = sim.options
     paths = _log_paths(out, sim.seq_id, fmt)
+    staging = out / STAGING_DIR / sim.seq_id
+    if staging.exists():  # left by an interrupted run: ours to remove
+        shutil.rmtree(staging)
+    staged = _log_paths(staging, sim.seq_id, fmt)
+    staging.mkdir(parents=True)
     truth = TruthWriter(opts.grid)
     counter = sim.first_message_counter
     n_datagrams = n_points = clipped = 0
     max_abs, scatterers = 0, 0
     fault_counts: dict[str, int] = {}
-    log = _SequenceLog(paths, fmt, opts, overwrite)
+    log = _SequenceLog(staged, fmt, opts)
     try:
         for event in sim.events(with_truth=True):
             if isinstance(event, RadarEvent):
@@ -241,6 +272,7 @@ def _simulate_one(
                 notify("lidar", {"seq_id": sim.seq_id, "scan": scan.index})
     finally:
         log.close()
+    _publish(staging, sim.seq_id, fmt, out, overwrite)
     truth_path = truth.write(out / "truth" / f"{sim.seq_id}.npz")
     kinds: dict[str, int] = {}
     for obj in sim.scene.objects:
@@ -371,6 +403,9 @@ def simulate(
                 notify("sequence_done", {"report": seq_report})
         finally:
             executor.close()
+    staging = out / STAGING_DIR
+    if staging.is_dir() and not any(staging.iterdir()):
+        staging.rmdir()
     (out / "simulation.json").write_text(
         json.dumps(report.to_dict(), indent=2) + "\n", encoding="utf-8"
     )

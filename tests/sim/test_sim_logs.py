@@ -235,3 +235,42 @@ def test_workers_write_the_same_bytes(tmp_path: Path) -> None:
     with pytest.raises(SimError, match="workers = 0"):
         simulate(tmp_path / "three", sequences=1, seconds=0.12, workers=0)
     assert not (tmp_path / "three").exists()  # arguments are checked before writing
+
+
+@pytest.mark.parametrize("fmt", ["rosbag2", "pcap"])
+def test_overwrite_replaces_only_simulated_logs(tmp_path: Path, fmt: str) -> None:
+    simulate(tmp_path, sequences=1, seconds=0.06, fmt=fmt, rig=SMALL_RIG, options=LIGHT)
+    again = simulate(
+        tmp_path, sequences=1, seconds=0.06, fmt=fmt, rig=SMALL_RIG, options=LIGHT, overwrite=True
+    )
+    assert not (tmp_path / ".partial").exists()
+    frames, _, _ = _decode(tmp_path / "seq_0000")
+    assert len(frames) == again.sequences[0].radar_frames == 1
+    foreign = tmp_path / "other"
+    (foreign / "seq_0000").mkdir(parents=True)
+    (foreign / "seq_0000" / "notes.txt").write_text("mine")
+    with pytest.raises(SimError, match="not a simulated log"):
+        simulate(
+            foreign,
+            sequences=1,
+            seconds=0.06,
+            fmt=fmt,
+            rig=SMALL_RIG,
+            options=LIGHT,
+            overwrite=True,
+        )
+    assert (foreign / "seq_0000" / "notes.txt").read_text() == "mine"
+
+
+def test_interrupted_run_leaves_no_log_that_looks_complete(tmp_path: Path) -> None:
+    def stop(event: str, info: dict) -> None:
+        if event == "radar" and info["frame"] % 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate(tmp_path, sequences=1, seconds=0.3, rig=SMALL_RIG, options=LIGHT, progress=stop)
+    assert not (tmp_path / "seq_0000.mcap").exists()
+    assert not (tmp_path / "simulation.json").exists()
+    report = simulate(tmp_path, sequences=1, seconds=0.3, rig=SMALL_RIG, options=LIGHT)
+    assert (tmp_path / "seq_0000.mcap").is_file() and not (tmp_path / ".partial").exists()
+    assert report.sequences[0].radar_frames == 5
