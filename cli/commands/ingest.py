@@ -33,12 +33,18 @@ def _print_report(report: IngestReport) -> None:
         )
         if dropped:
             click.echo(f"    radar frames dropped by reason: {dropped}")
+        for sensor, gaps in rec.gaps.items():
+            if gaps:
+                total = sum(g["missing_frames"] for g in gaps)
+                click.echo(f"    {sensor} gaps: {len(gaps)} ({total} frames missing)")
         dec = rec.decode
         if dec.get("lidar_decode_errors") or dec.get("lidar_nonfinite_points"):
             click.echo(
                 f"    LiDAR: {dec['lidar_decode_errors']} undecodable messages, "
                 f"{dec['lidar_nonfinite_points']} non-finite points dropped"
             )
+    for seq_id in report.replaced:
+        click.echo(f"  replaced sequence: {seq_id}")
     for item in report.skipped_inputs:
         click.echo(f"  skipped input: {item}")
     click.echo(f"  splits (frames): {report.splits}")
@@ -83,6 +89,22 @@ def _print_report(report: IngestReport) -> None:
     "--keep-incomplete", is_flag=True, help="Keep incomplete radar frames (filled, flagged)."
 )
 @click.option("--overwrite", is_flag=True, help="Replace an existing dataset.")
+@click.option(
+    "--append", is_flag=True, help="Add the logs as new sequences to an existing dataset."
+)
+@click.option(
+    "--replace", is_flag=True, help="With --append: re-ingest logs already in the dataset."
+)
+@click.option(
+    "--workers",
+    type=int,
+    default=1,
+    show_default=True,
+    help="Local processes (one recording each).",
+)
+@click.option(
+    "--scheduler", help="Dask scheduler address tcp://HOST:PORT (or set DASK_SCHEDULER_ADDRESS)."
+)
 @click.option("--json", "json_path", help="Write the report as JSON to this file ('-' for stdout).")
 @reports_errors
 def command(
@@ -100,6 +122,10 @@ def command(
     split_file: str | None,
     keep_incomplete: bool,
     overwrite: bool,
+    append: bool,
+    replace: bool,
+    workers: int,
+    scheduler: str | None,
     json_path: str | None,
 ) -> None:
     """Decode raw logs, pair radar and LiDAR frames, split sequences, write the dataset.
@@ -116,6 +142,10 @@ def command(
         lidar_topics=(lidar_topic,) if lidar_topic else (),
         keep_incomplete=keep_incomplete,
         overwrite=overwrite,
+        append=append,
+        replace=replace,
+        workers=workers,
+        scheduler=scheduler,
     )
     console = Console(stderr=True)
     with Progress(
@@ -127,15 +157,11 @@ def command(
         transient=True,
         disable=not console.is_terminal,
     ) as bar:
-        tasks: dict[str, Any] = {}
+        task = bar.add_task("ingesting recordings", total=len(raw))
 
         def progress(event: str, info: dict[str, Any]) -> None:
-            if event == "scan":
-                bar.add_task(f"scanning {info['recording']}", total=None)
-            elif event == "sequence":
-                tasks[info["id"]] = bar.add_task(f"writing {info['id']}", total=info["frames"])
-            elif event == "frame":
-                bar.advance(tasks[info["id"]])
+            if event == "recording":
+                bar.advance(task)
 
         report = ingest(raw, output, options, progress)
     if json_path:

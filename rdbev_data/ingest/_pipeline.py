@@ -43,6 +43,10 @@ class IngestOptions:
     lidar_topics: tuple[str, ...] = ()
     keep_incomplete: bool = False
     overwrite: bool = False
+    append: bool = False
+    replace: bool = False
+    workers: int = 1
+    scheduler: str | None = None
 
 
 @dataclass
@@ -68,6 +72,8 @@ class RecordingReport:
     radar: dict[str, Any]
     decode: dict[str, Any]
     sequences: list[str]
+    gaps: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    log: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -79,6 +85,7 @@ class IngestReport:
     sequences: list[SequenceReport] = field(default_factory=list)
     skipped_inputs: list[str] = field(default_factory=list)
     splits: dict[str, int] = field(default_factory=dict)
+    replaced: list[str] = field(default_factory=list)
 
     @property
     def frames(self) -> int:
@@ -92,6 +99,7 @@ class IngestReport:
             "sequences": [asdict(s) for s in self.sequences],
             "recordings": [asdict(r) for r in self.recordings],
             "skipped_inputs": self.skipped_inputs,
+            "replaced": self.replaced,
         }
 
 
@@ -230,24 +238,172 @@ def recording_name(recording: Any) -> str:
     return ", ".join(str(r.path) for r in recording.sources)
 
 
+@dataclass
+class _RecordingResult:
+    recording: RecordingReport
+    sequences: list[SequenceReport]
+    frame_counts: dict[str, int]
+
+
+def ingest_recording(
+    path: Path, stem: str, writer: Any, options: IngestOptions, done: set[str]
+) -> _RecordingResult:
+    """Ingest one recording into its own sequence groups (one executor task).
+
+    The task owns every sequence group it writes; the coordinator owns the index,
+    the splits and the root record.  Sequences already complete are skipped."""
+    from ..sources import open_recording
+    from ..split import cut_sequences
+    from ..sync import gap_report
+
+    rec = open_recording([path])
+    where = str(path)
+    selection = select_streams(
+        rec.streams(), options.rig, where, options.radar_topics, options.lidar_topics
+    )
+    scan = scan_times(
+        rec,
+        selection,
+        time_source=options.sync.time_source,
+        keep_incomplete=options.keep_incomplete,
+        payload_field=options.rig.radar.payload_field,
+    )
+    if scan.radar_time_ns.size == 0:
+        raise SourceError(
+            f"{where}: no {'complete ' if not options.keep_incomplete else ''}radar cube "
+            f"frames in {', '.join(s.name for s in selection.radar)} "
+            f"(radar report: {scan.assembler_stats or 'none'})"
+        )
+    if scan.lidar_time_ns.size == 0:
+        raise SourceError(f"{where}: the LiDAR stream {selection.lidar.name!r} has no messages")
+    pairs = _pair(scan.radar_time_ns, scan.lidar_time_ns, options)
+    max_offset_ms = options.sync.max_offset_ns(options.rig.radar) / 1e6
+    if len(pairs) == 0:
+        raise SourceError(
+            f"{where}: no radar frame lies within {max_offset_ms:g} ms "
+            "of a LiDAR frame; check the clocks or raise --max-offset-ms"
+        )
+    anchor_times = (
+        scan.lidar_time_ns[pairs.lidar_index]
+        if options.sync.anchor == "lidar"
+        else scan.radar_time_ns[pairs.radar_index]
+    )
+    slices = cut_sequences(anchor_times, options.split.gap_s)
+    seq_ids = [f"{stem}-{m:03d}" for m in range(len(slices))]
+    start_ns = int(min(scan.radar_time_ns.min(), scan.lidar_time_ns.min()))
+    end_ns = int(max(scan.radar_time_ns.max(), scan.lidar_time_ns.max()))
+    gaps = {
+        "radar": [
+            g.to_dict()
+            for g in gap_report(
+                np.sort(scan.radar_time_ns),
+                int(1e9 / options.rig.radar.frame_rate_hz),
+                start_ns=start_ns,
+                end_ns=end_ns,
+            )
+        ],
+        "lidar": [
+            g.to_dict()
+            for g in gap_report(
+                np.sort(scan.lidar_time_ns),
+                int(1e9 / options.rig.lidar.frame_rate_hz),
+                start_ns=start_ns,
+                end_ns=end_ns,
+            )
+        ],
+    }
+    counts = DecodeCounts()
+    frames_iter = _paired_frames(rec, selection, pairs, options, counts)
+    sequences: list[SequenceReport] = []
+    frame_counts: dict[str, int] = {}
+    for seq_id, sl in zip(seq_ids, slices, strict=True):
+        n = sl.stop - sl.start
+        frame_counts[seq_id] = n
+        if seq_id in done:
+            sequences.append(SequenceReport(seq_id, where, n, skipped_existing=True))
+            for _ in range(n):
+                next(frames_iter)
+            continue
+        with writer.sequence_writer(seq_id, source=where, expected_frames=n) as seq:
+            for _ in range(n):
+                k, radar, lidar = next(frames_iter)
+                points = lidar.points if lidar is not None else np.zeros((0, 4), dtype=np.float32)
+                extra = None
+                if options.keep_incomplete:
+                    extra = {"complete": radar.complete, "missing_fraction": radar.missing_fraction}
+                seq.append(
+                    cube=radar.cube,
+                    radar_time_ns=radar_time(radar, options.sync.time_source),
+                    sensor_time=radar.sensor_time,
+                    frame_counter=radar.frame_counter,
+                    points=points,
+                    lidar_time_ns=int(scan.lidar_time_ns[pairs.lidar_index[k]]),
+                    extra=extra,
+                )
+        sequences.append(SequenceReport(seq_id, where, n))
+    report = RecordingReport(
+        path=where,
+        radar_streams=[s.name for s in selection.radar],
+        lidar_stream=selection.lidar.name,
+        radar_frames=int(scan.radar_time_ns.size),
+        lidar_frames=int(scan.lidar_time_ns.size),
+        pairs=len(pairs),
+        unpaired_radar=pairs.unpaired_radar,
+        unpaired_lidar=pairs.unpaired_lidar,
+        offset_stats=dict(pairs.stats),
+        radar=scan.assembler_stats,
+        decode=asdict(counts),
+        sequences=seq_ids,
+        gaps=gaps,
+        log=rec.report() if hasattr(rec, "report") else {},
+    )
+    return _RecordingResult(report, sequences, frame_counts)
+
+
+def _duplicates(
+    opened: list[tuple[Path, list[dict[str, Any]]]], existing: list[dict[str, Any]]
+) -> dict[Path, set[str]]:
+    """Recordings whose files were ingested before (same SHA-256): path -> old paths."""
+    by_sha = {s["sha256"]: s["path"] for s in existing}
+    out: dict[Path, set[str]] = {}
+    for path, records in opened:
+        old = {by_sha[r["sha256"]] for r in records if r["sha256"] in by_sha}
+        if old:
+            out[path] = old
+    return out
+
+
+def _sequences_of(old_paths: set[str], sequence_sources: dict[str, str]) -> set[str]:
+    """Sequences whose source is one of ``old_paths`` or a folder holding one."""
+    hits = set()
+    for seq_id, source in sequence_sources.items():
+        for old in old_paths:
+            if source == old or old.startswith(source.rstrip("/") + "/"):
+                hits.add(seq_id)
+    return hits
+
+
 def ingest(
     paths: Sequence[str | Path],
     output: str | Path,
     options: IngestOptions,
     progress: Progress | None = None,
 ) -> IngestReport:
-    """Ingest raw logs into the dataset at ``output`` (see the module docstring)."""
+    """Ingest raw logs into the dataset at ``output`` (see the module docstring).
+
+    Recordings are ingested by ``options.workers`` local processes or the Dask cluster
+    at ``options.scheduler`` (:mod:`rdbev_data.parallel`), one task per recording."""
+    from ..parallel import make_executor
     from ..sources import open_recording
-    from ..split import assign_splits, cut_sequences
+    from ..split import assign_splits
     from ..store import DatasetWriter
 
     notify = progress or _noop
     recordings, skipped = expand_inputs(paths)
     report = IngestReport(output=str(output), skipped_inputs=skipped)
-    opened = [(path, open_recording([path])) for path in recordings]
-    sources: list[dict[str, Any]] = []
-    for _, rec in opened:
-        sources.extend(_source_records(rec))
+    opened = [(path, _source_records(open_recording([path]))) for path in recordings]
+    sources = [s for _, recs in opened for s in recs]
+    previous = _root_record(output) if options.append else None
 
     writer = DatasetWriter(
         output,
@@ -255,102 +411,80 @@ def ingest(
         sync=options.sync,
         split=options.split,
         sources=sources,
-        overwrite=options.overwrite,
+        overwrite=options.overwrite and not options.append,
+        append=options.append,
     )
+    kept_splits: dict[str, str] = {}
+    replaced_splits: dict[str, str] = {}
+    if options.append:
+        # Only sequences of the last finalized ingest count as "already in the dataset";
+        # complete sequences of an interrupted append are resumed like any rerun.
+        finalized = {s["id"] for s in (previous or {}).get("sequences", [])}
+        kept_splits = {k: v for k, v in writer.existing_splits().items() if k in finalized}
+        sources_of = {k: v for k, v in writer.sequence_sources().items() if k in kept_splits}
+        dupes = _duplicates(opened, (previous or {}).get("sources", []))
+        replaced = _sequences_of(set().union(*dupes.values()), sources_of) if dupes else set()
+        if replaced and not options.replace:
+            path, old = next(iter(dupes.items()))
+            raise SourceError(
+                f"{path}: already in the dataset (same SHA-256 as {sorted(old)[0]}); "
+                "pass --replace to ingest it again in place of its old sequences"
+            )
+        writer.remove_sequences(sorted(replaced))
+        replaced_splits = {k: kept_splits.pop(k) for k in sorted(replaced)}
+        report.replaced = sorted(replaced)
     done = writer.completed_sequences()
-    used_stems: set[str] = set()
-    frame_counts: dict[str, int] = {}
-    for path, rec in opened:
-        where = str(path)
-        selection = select_streams(
-            rec.streams(), options.rig, where, options.radar_topics, options.lidar_topics
-        )
-        notify("scan", {"recording": where})
-        scan = scan_times(
-            rec,
-            selection,
-            time_source=options.sync.time_source,
-            keep_incomplete=options.keep_incomplete,
-            payload_field=options.rig.radar.payload_field,
-        )
-        if scan.radar_time_ns.size == 0:
-            raise SourceError(
-                f"{where}: no {'complete ' if not options.keep_incomplete else ''}radar cube "
-                f"frames in {', '.join(s.name for s in selection.radar)} "
-                f"(radar report: {scan.assembler_stats or 'none'})"
-            )
-        if scan.lidar_time_ns.size == 0:
-            raise SourceError(f"{where}: the LiDAR stream {selection.lidar.name!r} has no messages")
-        pairs = _pair(scan.radar_time_ns, scan.lidar_time_ns, options)
-        if len(pairs) == 0:
-            raise SourceError(
-                f"{where}: no radar frame lies within {options.sync.max_offset_ns(options.rig.radar) / 1e6:g} ms "
-                "of a LiDAR frame; check the clocks or raise --max-offset-ms"
-            )
-        anchor_times = (
-            scan.lidar_time_ns[pairs.lidar_index]
-            if options.sync.anchor == "lidar"
-            else scan.radar_time_ns[pairs.radar_index]
-        )
-        slices = cut_sequences(anchor_times, options.split.gap_s)
+    used_stems = {sid.rsplit("-", 1)[0] for sid in kept_splits}
+    tasks = []
+    for path in recordings:
         stem = _sequence_stem(path, used_stems)
-        seq_ids = [f"{stem}-{m:03d}" for m in range(len(slices))]
-        counts = DecodeCounts()
-        frames_iter = _paired_frames(rec, selection, pairs, options, counts)
-        for seq_id, sl in zip(seq_ids, slices, strict=True):
-            n = sl.stop - sl.start
-            frame_counts[seq_id] = n
-            if seq_id in done:
-                report.sequences.append(SequenceReport(seq_id, where, n, skipped_existing=True))
-                for _ in range(n):
-                    next(frames_iter)
-                continue
-            notify("sequence", {"id": seq_id, "frames": n})
-            with writer.sequence_writer(seq_id, source=where, expected_frames=n) as seq:
-                for _ in range(n):
-                    k, radar, lidar = next(frames_iter)
-                    points = (
-                        lidar.points if lidar is not None else np.zeros((0, 4), dtype=np.float32)
-                    )
-                    extra = None
-                    if options.keep_incomplete:
-                        extra = {
-                            "complete": radar.complete,
-                            "missing_fraction": radar.missing_fraction,
-                        }
-                    seq.append(
-                        cube=radar.cube,
-                        radar_time_ns=radar_time(radar, options.sync.time_source),
-                        sensor_time=radar.sensor_time,
-                        frame_counter=radar.frame_counter,
-                        points=points,
-                        lidar_time_ns=int(scan.lidar_time_ns[pairs.lidar_index[k]]),
-                        extra=extra,
-                    )
-                    notify("frame", {"id": seq_id})
-            report.sequences.append(SequenceReport(seq_id, where, n))
-        report.recordings.append(
-            RecordingReport(
-                path=where,
-                radar_streams=[s.name for s in selection.radar],
-                lidar_stream=selection.lidar.name,
-                radar_frames=int(scan.radar_time_ns.size),
-                lidar_frames=int(scan.lidar_time_ns.size),
-                pairs=len(pairs),
-                unpaired_radar=pairs.unpaired_radar,
-                unpaired_lidar=pairs.unpaired_lidar,
-                offset_stats=dict(pairs.stats),
-                radar=scan.assembler_stats,
-                decode=asdict(counts),
-                sequences=seq_ids,
+        tasks.append((path, stem, writer, options, done))
+    executor = make_executor(options.workers, options.scheduler)
+    frame_counts: dict[str, int] = {}
+    try:
+        for path, result in zip(recordings, executor.map(ingest_recording, tasks), strict=True):
+            notify(
+                "recording", {"recording": str(path), "frames": sum(result.frame_counts.values())}
+            )
+            report.recordings.append(result.recording)
+            report.sequences.extend(result.sequences)
+            frame_counts.update(result.frame_counts)
+    finally:
+        executor.close()
+
+    splits = dict(kept_splits)
+    splits.update({k: v for k, v in replaced_splits.items() if k in frame_counts})
+    new_counts = {k: v for k, v in frame_counts.items() if k not in splits}
+    if new_counts:
+        splits.update(
+            assign_splits(
+                new_counts, options.split.val_fraction, options.split.seed, options.split.split_file
             )
         )
-
-    splits = assign_splits(
-        frame_counts, options.split.val_fraction, options.split.seed, options.split.split_file
-    )
     for seq in report.sequences:
         seq.split = splits[seq.id]
-        report.splits[seq.split] = report.splits.get(seq.split, 0) + seq.frames
+    for seq_id, split in splits.items():
+        n = frame_counts.get(seq_id)
+        if n is None:
+            n = len(open_dataset_frames(output, seq_id))
+        report.splits[split] = report.splits.get(split, 0) + n
     writer.finalize(splits, report.to_dict())
     return report
+
+
+def _root_record(output: str | Path) -> dict[str, Any] | None:
+    """The root record of an existing dataset at ``output`` (None when there is none)."""
+    from ..errors import DatasetError
+    from ..store import open_dataset
+
+    try:
+        return dict(open_dataset(output).record)
+    except DatasetError:
+        return None
+
+
+def open_dataset_frames(output: str | Path, seq_id: str) -> range:
+    """Frames of a sequence kept from an earlier ingest (for the split totals)."""
+    from ..store import open_dataset
+
+    return range(open_dataset(output).sequence(seq_id).n_frames)

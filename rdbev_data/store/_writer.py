@@ -13,7 +13,7 @@ import json
 import os
 import re
 import shutil
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -35,6 +35,7 @@ from ._layout import (
     FORMAT_VERSION,
     INDEX_FILE,
     LIMITS,
+    OLD_PREFIX,
     POINT_FIELDS,
     SEQUENCE_ARRAYS,
     SEQUENCES,
@@ -97,20 +98,35 @@ class DatasetWriter:
         split: SplitConfig,
         sources: list[dict[str, Any]],
         overwrite: bool = False,
+        append: bool = False,
     ) -> None:
         self.path = local_path(path, "write")
         self.rig = rig
         self._open: set[str] = set()
         record = new_root_record(rig=rig, sync=sync, split=split, sources=sources)
-        existing = self._existing_record(overwrite)
-        if existing is not None:
+        existing = self._existing_record(overwrite and not append)
+        if existing is None and append:
+            raise DatasetError(
+                f"{self.path}: no dataset to append to; drop --append to create a new one"
+            )
+        if existing is not None and append:
+            _check_same_start(self.path, existing, record, keys=("rig",))
+            # Appending keeps the dataset's sync and split settings and grows its sources.
+            record["sync"], record["split"] = existing["sync"], existing["split"]
+            known = {s["sha256"] for s in sources}
+            record["sources"] = [s for s in existing["sources"] if s["sha256"] not in known]
+            record["sources"] += sources
+        elif existing is not None:
             _check_same_start(self.path, existing, record)
             record["dataset_id"] = existing.get("dataset_id", record["dataset_id"])
             record["created"] = existing.get("created", record["created"])
         self._record = record
         self.path.mkdir(parents=True, exist_ok=True)
         root = zarr.open_group(LocalStore(self.path), mode="a", zarr_format=3)
-        root.attrs[ROOT_KEY] = record
+        if not append:
+            # An append leaves the finalized record as it is until finalize(), so a
+            # failed or interrupted append changes nothing readers see.
+            root.attrs[ROOT_KEY] = record
         root.require_group(SEQUENCES)
         self.removed_leftovers = remove_leftovers(self.path / SEQUENCES)
 
@@ -140,6 +156,41 @@ class DatasetWriter:
                 "to replace it, or choose a new path"
             )
         return record
+
+    def existing_sources(self) -> list[dict[str, Any]]:
+        """Source records (path, format, size_bytes, sha256) of what was ingested before."""
+        attrs = read_node_attrs(self.path) or {}
+        record = attrs.get(ROOT_KEY) or {}
+        return list(record.get("sources") or [])
+
+    def existing_splits(self) -> dict[str, str]:
+        """Split of every complete sequence that already has one (appending keeps them)."""
+        out = {}
+        for seq_id in self.completed_sequences():
+            attrs = read_node_attrs(self.path / SEQUENCES / seq_id) or {}
+            if isinstance(attrs.get("split"), str):
+                out[seq_id] = attrs["split"]
+        return out
+
+    def sequence_sources(self) -> dict[str, str]:
+        """``source`` attribute of every complete sequence."""
+        out = {}
+        for seq_id in self.completed_sequences():
+            attrs = read_node_attrs(self.path / SEQUENCES / seq_id) or {}
+            out[seq_id] = str(attrs.get("source", ""))
+        return out
+
+    def remove_sequences(self, seq_ids: Collection[str]) -> None:
+        """Remove complete sequences (``ingest --replace``): each is renamed aside first,
+        so readers never see half of one."""
+        for seq_id in seq_ids:
+            parse_sequence_id(seq_id)
+            final = self.path / SEQUENCES / seq_id
+            if not final.is_dir():
+                continue
+            aside = final.with_name(f"{OLD_PREFIX}{seq_id}-{os.getpid()}")
+            os.replace(final, aside)
+            remove_tree(aside)
 
     def completed_sequences(self) -> set[str]:
         """Ids of the sequences already complete (renamed into place)."""
@@ -268,8 +319,13 @@ class DatasetWriter:
             yield table
 
 
-def _check_same_start(path: Path, existing: dict[str, Any], record: dict[str, Any]) -> None:
-    for key in _COMPARED:
+def _check_same_start(
+    path: Path,
+    existing: dict[str, Any],
+    record: dict[str, Any],
+    keys: tuple[str, ...] = _COMPARED,
+) -> None:
+    for key in keys:
         if json.dumps(existing.get(key), sort_keys=True) != json.dumps(record[key], sort_keys=True):
             raise DatasetError(
                 f"{path} holds a dataset started with a different {key} configuration; "
