@@ -98,7 +98,9 @@ class ObjectShape:
 
     ``footprint_xy`` float64 (K, 2) is the convex hull of the mesh seen from above
     (counter-clockwise), ``size_lwh`` its bounding box, ``glints`` float64 (G, 3)
-    corner-like point scatterers with ``glint_rcs_m2`` (G,) (wheel houses, bumpers).
+    corner-like point scatterers with ``glint_rcs_m2`` (G,) (wheel houses, bumpers) and
+    ``glint_depth_m`` (G,), how far inside the object's own surface each sits (a pole's
+    is on its axis), so the object does not hide its own glint.
     """
 
     kind: SurfaceClass
@@ -107,6 +109,7 @@ class ObjectShape:
     size_lwh: tuple[float, float, float]
     glints: np.ndarray
     glint_rcs_m2: np.ndarray
+    glint_depth_m: np.ndarray
 
 
 def _from_o3d(mesh: o3d.geometry.TriangleMesh) -> Mesh:
@@ -166,6 +169,7 @@ def _shape(
     parts: list[Mesh],
     glints: np.ndarray | None = None,
     glint_rcs_m2: np.ndarray | None = None,
+    glint_depth_m: float = 0.0,
 ) -> ObjectShape:
     mesh = Mesh.concat(parts)
     lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
@@ -177,6 +181,7 @@ def _shape(
         size,
         np.zeros((0, 3)) if glints is None else glints,
         np.zeros(0) if glint_rcs_m2 is None else glint_rcs_m2,
+        np.full(0 if glints is None else len(glints), glint_depth_m),
     )
 
 
@@ -219,8 +224,9 @@ def vehicle(
 def pedestrian(rng: np.random.Generator, height_m: float) -> ObjectShape:
     torso = 0.38 * height_m
     legs = 0.47 * height_m
+    shoulder = rng.uniform(0.17, 0.24)
     parts = [
-        _box((-0.09, -0.2, legs), (0.09, 0.2, legs + torso)),
+        _box((-0.09, -shoulder, legs), (0.09, shoulder, legs + torso)),
         _box((-0.1, -0.1, legs + torso + 0.03), (0.1, 0.1, height_m)),
         _box((-0.07, -0.17, 0.0), (0.07, -0.05, legs)),
         _box((-0.07, 0.05, 0.0), (0.07, 0.17, legs)),
@@ -233,7 +239,8 @@ def pole(rng: np.random.Generator, height_m: float, radius_m: float) -> ObjectSh
     if rng.random() < 0.6:  # a lamp arm or a sign near the top
         parts.append(_box((-0.05, 0.0, height_m - 0.3), (0.05, 1.5, height_m - 0.15)))
     glints = np.array([[0.0, 0.0, 0.6]])
-    return _shape(SurfaceClass.POLE, parts, glints, np.array([rng.uniform(0.3, 1.0)]))
+    rcs = np.array([rng.uniform(0.3, 1.0)])
+    return _shape(SurfaceClass.POLE, parts, glints, rcs, glint_depth_m=radius_m)
 
 
 def tree(rng: np.random.Generator, trunk_height_m: float, crown_radius_m: float) -> ObjectShape:

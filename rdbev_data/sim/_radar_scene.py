@@ -33,7 +33,8 @@ _GAIT_HZ = 1.8
 class _Samples:
     """Scatterer candidates (world or object frame): points, normals, and per point the
     backscatter coefficient (sigma0 * area, or the RCS of a glint, m^2), the incidence
-    exponent (0 for glints), the owner object (-1 ground) and a gait phase."""
+    exponent (0 for glints), the owner object (-1 ground), a gait phase and the depth
+    below its owner's surface (0 for surface samples)."""
 
     points: np.ndarray
     normals: np.ndarray
@@ -41,14 +42,35 @@ class _Samples:
     exponent: np.ndarray
     owner: np.ndarray
     gait_phase: np.ndarray
+    depth_m: np.ndarray
 
     @staticmethod
     def concat(parts: list[_Samples]) -> _Samples:
         return _Samples(
             *(
                 np.concatenate([getattr(p, f) for p in parts])
-                for f in ("points", "normals", "rcs_m2", "exponent", "owner", "gait_phase")
+                for f in (
+                    "points",
+                    "normals",
+                    "rcs_m2",
+                    "exponent",
+                    "owner",
+                    "gait_phase",
+                    "depth_m",
+                )
             )
+        )
+
+    def moved(self, pose: Pose) -> _Samples:
+        """These samples (object frame) placed at ``pose``."""
+        return _Samples(
+            pose.apply(self.points),
+            self.normals @ pose.rotation.T,
+            self.rcs_m2,
+            self.exponent,
+            self.owner,
+            self.gait_phase,
+            self.depth_m,
         )
 
     def take(self, idx: np.ndarray) -> _Samples:
@@ -59,6 +81,7 @@ class _Samples:
             self.exponent[idx],
             self.owner[idx],
             self.gait_phase[idx],
+            self.depth_m[idx],
         )
 
 
@@ -75,6 +98,7 @@ def _object_samples(scene: Scene, index: int) -> _Samples:
         np.concatenate([np.full(n, mat.cos_exponent), np.zeros(g)]),
         np.full(n + g, index, np.int32),
         2 * math.pi * ((np.arange(n + g) * 0.6180339887) % 1.0),
+        np.concatenate([np.zeros(n), obj.shape.glint_depth_m]),
     )
 
 
@@ -94,6 +118,7 @@ class SceneScatterers:
                 np.full(len(gs.points), ground_mat.cos_exponent),
                 np.full(len(gs.points), -1, np.int32),
                 np.zeros(len(gs.points)),
+                np.zeros(len(gs.points)),
             )
         ]
         self.moving: list[tuple[int, _Samples]] = []
@@ -102,17 +127,7 @@ class SceneScatterers:
             if obj.moving:
                 self.moving.append((i, samples))
             else:
-                pose = scene.object_pose(i, 0.0)
-                parts.append(
-                    _Samples(
-                        pose.apply(samples.points),
-                        samples.normals @ pose.rotation.T,
-                        samples.rcs_m2,
-                        samples.exponent,
-                        samples.owner,
-                        samples.gait_phase,
-                    )
-                )
+                parts.append(samples.moved(scene.object_pose(i, 0.0)))
         self.static = _Samples.concat(parts)
         self.micro_doppler = np.array([o.micro_doppler_mps for o in scene.objects] + [0.0])
 
@@ -123,17 +138,7 @@ class SceneScatterers:
     def _candidates(self, snapshot: Snapshot, pose: Pose) -> _Samples:
         parts = [self.static]
         for i, samples in self.moving:
-            obj_pose = snapshot.poses[i]
-            parts.append(
-                _Samples(
-                    obj_pose.apply(samples.points),
-                    samples.normals @ obj_pose.rotation.T,
-                    samples.rcs_m2,
-                    samples.exponent,
-                    samples.owner,
-                    samples.gait_phase,
-                )
-            )
+            parts.append(samples.moved(snapshot.poses[i]))
         every = _Samples.concat(parts) if len(parts) > 1 else self.static
         local = pose.apply_inverse(every.points)
         dist = np.linalg.norm(local, axis=1)
@@ -152,7 +157,13 @@ class SceneScatterers:
             rays = np.empty((len(dist), 6), np.float32)
             rays[:, :3] = origin
             rays[:, 3:] = u_world
-            visible = snapshot.cast(rays).t_hit >= dist - _SELF_HIT_M
+            hits = snapshot.cast(rays)
+            # Hidden unless the ray reaches the sample, or stops on the sample's own object
+            # no nearer than the sample's depth inside it (a glint on a pole's axis).
+            visible = hits.t_hit >= dist - _SELF_HIT_M
+            visible |= (hits.owner == cand.owner) & (
+                hits.t_hit >= dist - cand.depth_m - _SELF_HIT_M
+            )
         else:
             visible = np.zeros(0, bool)
         idx = np.flatnonzero(visible)

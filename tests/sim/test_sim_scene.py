@@ -189,3 +189,27 @@ def test_ground_stays_near_the_lidar_ground_plane(seed: int) -> None:
         )
         z = pose.apply_inverse(ground)[:, 2]
         assert np.abs(z + 1.9).max() < 0.15  # well below the -1.6 m ground threshold
+
+
+def test_a_pole_does_not_hide_its_own_glint_but_a_wall_does() -> None:
+    from rdbev_data.sim import pole
+
+    def glint_seen(with_wall: bool) -> bool:
+        rng = np.random.default_rng(5)
+        shapes = [(pole(rng, 6.0, 0.12), Motion(15.0, 0.0, 0.0), 0.0)]
+        if with_wall:
+            shapes.append((wall(4.0, 3.0), Motion(8.0, 0.0, 0.0, math.pi / 2), 0.0))
+        scene = build_scene(rng, shapes)
+        scat = _scatterers(scene)
+        glint = scene.objects[0].shape.glint_rcs_m2[0]
+        expected = MODEL.amplitude(np.array([glint]), scat.range_m[scat.owner == 0])
+        got = scat.amplitude[scat.owner == 0]
+        # the glint is the one isotropic scatterer: amplitude = radar equation * pattern
+        return bool(
+            np.any(
+                np.abs(got / (expected * MODEL.pattern(scat.direction[scat.owner == 0])) - 1) < 1e-9
+            )
+        )
+
+    assert glint_seen(with_wall=False)
+    assert not glint_seen(with_wall=True)
