@@ -325,7 +325,10 @@ def _coerce_value(name: str, value: Any, default: Any) -> Any:
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{name} = {value!r} must be a number")
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # an int beyond float range (TOML integers are unbounded)
+            raise ConfigError(f"{name} = {value!r} is too large for a number") from None
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{name} = {value!r} must be an integer")
@@ -339,7 +342,13 @@ def _coerce_value(name: str, value: Any, default: Any) -> Any:
             raise ConfigError(f"{name} = {value!r} must be a list")
         inner = default[0] if default else None
         if name.endswith("chirp_tx"):
-            return tuple(tuple(int(v) for v in _as_list(name, item)) for item in value)
+            return tuple(
+                tuple(
+                    _coerce_value(f"{name}[{i}][{j}]", v, 0)
+                    for j, v in enumerate(_as_list(name, item))
+                )
+                for i, item in enumerate(value)
+            )
         if inner is None:
             inner = (
                 ""
@@ -395,6 +404,10 @@ def load_rig(path: str | Path | None) -> RigConfig:
     except FileNotFoundError:
         raise ConfigError(
             f"{p}: rig file not found; pass an existing --rig file or omit it"
+        ) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{p}: not UTF-8 text (byte {exc.start}: {exc.reason}); a rig file is TOML"
         ) from None
     try:
         data = tomllib.loads(text)
