@@ -24,6 +24,7 @@ IDB_TYPE = 0x00000001
 _BOM = 0x1A2B3C4D
 _MAX_BLOCK_BYTES = 256 << 20
 _OPT_TSRESOL, _OPT_TSOFFSET = 9, 14
+_MAX_TSOFFSET_S = (2**63 - 1) // 1_000_000_000 // 2  # leaves room for the packet times
 
 
 @numba.njit(cache=True, nogil=True)
@@ -98,6 +99,8 @@ def walk_pcapng_blocks(
                 data = pos + 12
             else:
                 iface = _u32(buf, pos + 8, big) if btype == 6 else _u16(buf, pos + 8, big)
+                if blen < 32:  # 28 header bytes and the trailing length: read nothing past it
+                    return n, pos, 3, 0
                 caplen = _u32(buf, pos + 20, big)
                 data = pos + 28
                 if 28 + caplen > blen - 4:
@@ -147,6 +150,10 @@ class _Interfaces:
         )
 
     def add(self, block: bytes, order: str) -> None:
+        """Add the interface of an IDB; ValueError when it cannot be used (too short, an
+        option past the block's end, a resolution or offset int64 nanoseconds cannot hold)."""
+        if len(block) < 20:
+            raise ValueError(f"{len(block)} bytes long, less than 20")
         link, _, snap = struct.unpack(order + "HHI", block[8:16])
         mul, div, shift, offset_s = 1000, 1, -1, 0  # default resolution: microseconds
         p = 16
@@ -154,17 +161,25 @@ class _Interfaces:
             code, length = struct.unpack(order + "HH", block[p : p + 4])
             if code == 0:
                 break
+            if p + 4 + length > len(block) - 4:
+                raise ValueError(f"option {code} of {length} bytes running past the block's end")
             value = block[p + 4 : p + 4 + length]
             if code == _OPT_TSRESOL and length >= 1:
                 v = value[0]
                 if v & 0x80:
+                    if v & 0x7F > 62:
+                        raise ValueError(f"timestamp resolution 2^-{v & 0x7F} s")
                     mul, div, shift = 1, 1, v & 0x7F
                 elif v <= 9:
                     mul, div, shift = 10 ** (9 - v), 1, -1
-                else:
+                elif v <= 18:
                     mul, div, shift = 1, 10 ** (v - 9), -1
+                else:
+                    raise ValueError(f"timestamp resolution 10^-{v} s")
             elif code == _OPT_TSOFFSET and length >= 8:
                 offset_s = struct.unpack(order + "q", value[:8])[0]
+                if abs(offset_s) > _MAX_TSOFFSET_S:
+                    raise ValueError(f"timestamp offset {offset_s} s")
             p += 4 + (length + 3) // 4 * 4
         self.link.append(link)
         self.snap.append(snap)
@@ -265,7 +280,14 @@ class PcapngReader(CaptureReader):
                     if head[:4] == self.magics[0]:
                         ifs = _Interfaces()
                     else:
-                        ifs.add(block, order)
+                        try:
+                            ifs.add(block, order)
+                        except ValueError as exc:
+                            self._truncated(
+                                win.base + pos,
+                                f"pcapng interface description block unusable ({exc})",
+                            )
+                            break
                     tables = ifs.arrays()
                     pos += blen
                     continue
