@@ -17,7 +17,6 @@ from ._frame import FrameLabeler, FrameLabels, LabelCounters, label_frame
 from ._ground import MAX_PLANE_TILT_DEG, GroundModel, fit_ground_plane, ground_mask, ground_model
 from ._hfov import hfov_arc, hfov_mask, radar_polar_grid
 from ._kernels import (
-    ATAN_LUT_SIZE,
     MIN_RANGE_M,
     STATE_FREE,
     STATE_OCCUPIED,
@@ -32,7 +31,6 @@ from ._kernels import (
 )
 
 __all__ = [
-    "ATAN_LUT_SIZE",
     "LABEL_ALGORITHM",
     "MAX_PLANE_TILT_DEG",
     "MIN_RANGE_M",

@@ -89,7 +89,12 @@ class SequenceLabelStats:
         }
 
     def to_dict(self) -> dict[str, Any]:
-        return {"id": self.seq_id, "status": self.status, **self.record(), "seconds": round(self.seconds, 3)}
+        return {
+            "id": self.seq_id,
+            "status": self.status,
+            **self.record(),
+            "seconds": round(self.seconds, 3),
+        }
 
     @classmethod
     def from_record(cls, seq_id: str, stats: dict[str, Any], status: str) -> SequenceLabelStats:
@@ -221,11 +226,15 @@ def build_labels(
         try:
             config = dataclasses.replace(config, **config_overrides)
         except TypeError as exc:
-            raise ConfigError(f"label option override {config_overrides!r} is invalid: {exc}") from None
+            raise ConfigError(
+                f"label option override {config_overrides!r} is invalid: {exc}"
+            ) from None
     radar = dataset.rig.radar
     sequences = [info for info in dataset.sequences() if info.n_frames > 0]
     if not sequences:
-        raise LabelError(f"{dataset.location}: the dataset has no frames to label; ingest some logs first")
+        raise LabelError(
+            f"{dataset.location}: the dataset has no frames to label; ingest some logs first"
+        )
     wanted = label_record(grid, config, radar)
     key = grid.key
     local = str(location)
@@ -345,5 +354,7 @@ def _attach_stats(location: str, seq_id: str, key: str, stats: dict[str, Any]) -
     """
     import zarr
 
-    group = zarr.open_group(Path(location) / "sequences" / seq_id / "labels" / key, mode="r+", zarr_format=3)
+    group = zarr.open_group(
+        Path(location) / "sequences" / seq_id / "labels" / key, mode="r+", zarr_format=3
+    )
     group.update_attributes({"stats": stats})

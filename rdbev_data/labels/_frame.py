@@ -98,7 +98,6 @@ class FrameLabeler:
             ground.threshold_m,
             table.boundary_cos,
             table.boundary_sin,
-            table.atan_lut,
             self.arc[0],
             self.arc[1],
             grid.x_min_m,

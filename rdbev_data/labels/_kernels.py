@@ -59,7 +59,6 @@ from numba import njit
 from ..errors import ConfigError
 
 __all__ = [
-    "ATAN_LUT_SIZE",
     "MIN_RANGE_M",
     "STATE_FREE",
     "STATE_OCCUPIED",
@@ -87,8 +86,7 @@ STATE_OCCUPIED = 3
 
 class BinTable(NamedTuple):
     """Azimuth bins: ``boundary_cos/sin`` float64 (n_bins + 1,) with the last equal to the
-    first (360 deg = 0 deg); ``centre_cos/sin`` float64 (n_bins,) of the bin centres;
-    ``atan_lut`` float64 (ATAN_LUT_SIZE + 1,) ``atan(u / ATAN_LUT_SIZE)``, the guess table."""
+    first (360 deg = 0 deg); ``centre_cos/sin`` float64 (n_bins,) of the bin centres."""
 
     bin_deg: float
     n_bins: int
@@ -96,12 +94,6 @@ class BinTable(NamedTuple):
     boundary_sin: np.ndarray
     centre_cos: np.ndarray
     centre_sin: np.ndarray
-    atan_lut: np.ndarray
-
-
-# 4096 steps of atan on [0, 1]: the guess is off by at most 1/4096 rad (0.014 deg), so the
-# exact boundary test moves it by at most one 0.05 deg bin; the table fits in L1 cache.
-ATAN_LUT_SIZE = 4096
 
 
 @lru_cache(maxsize=8)
@@ -121,11 +113,31 @@ def bin_table(bin_deg: float) -> BinTable:
     bsin[np.abs(bsin) < 1e-12] = 0.0
     bcos[-1], bsin[-1] = bcos[0], bsin[0]
     centres = np.deg2rad((np.arange(n_bins, dtype=np.float64) + 0.5) * (360.0 / n_bins))
-    lut = np.arctan(np.arange(ATAN_LUT_SIZE + 1, dtype=np.float64) / ATAN_LUT_SIZE)
-    tables = [bcos, bsin, np.cos(centres), np.sin(centres), lut]
+    tables = [bcos, bsin, np.cos(centres), np.sin(centres)]
     for array in tables:
         array.setflags(write=False)
     return BinTable(360.0 / n_bins, n_bins, *tables)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _atan01(t: float) -> float:
+    # Abramowitz & Stegun 4.4.49, |error| <= 2e-8 rad on [0, 1]: only the bin guess.
+    t2 = t * t
+    p = -0.0161657367 + t2 * 0.0028662257
+    p = 0.0429096138 + t2 * p
+    p = -0.0752896400 + t2 * p
+    p = 0.1065626393 + t2 * p
+    p = -0.1420889944 + t2 * p
+    p = 0.1999355085 + t2 * p
+    p = -0.3333314528 + t2 * p
+    return t * (1.0 + t2 * p)
+
+
+# Returns are processed in chunks: copied into float64 columns (keeping only those that
+# count), then a branch-free loop that the compiler vectorises computes cell, key and a
+# bin guess for the whole chunk, then a scalar loop settles the bins and reduces.  Split
+# like this the work is about twice as fast as one loop doing everything per return.
+_CHUNK = 1024
 
 
 @njit(cache=True, error_model="numpy")
@@ -135,7 +147,6 @@ def scan_points(
     ground_threshold: float,
     bcos: np.ndarray,
     bsin: np.ndarray,
-    atan_lut: np.ndarray,
     arc_first: int,
     arc_last: int,
     x_min: float,
@@ -165,70 +176,93 @@ def scan_points(
     occupied = np.zeros(n_cells + 1, np.uint8)
     bin_key = np.full(2 * n_bins, np.inf)
     bin_cell = np.full(2 * n_bins, n_cells, np.int64)
-    counts = np.zeros(4, np.int64)
-    use_arc = arc_first >= 0
+    all_bins = arc_first < 0
     lo_cos = bcos[max(arc_first, 0)]
     lo_sin = bsin[max(arc_first, 0)]
     hi_cos = bcos[max(arc_last, 0) + 1]
     hi_sin = bsin[max(arc_last, 0) + 1]
-    lut_scale = atan_lut.shape[0] - 1.0
-    bin_scale = n_bins / _TWO_PI
     pa = plane[0]
     pb = plane[1]
     pc = plane[2]
     pd = plane[3]
+    bin_scale = n_bins / _TWO_PI
+    xs = np.empty(_CHUNK)
+    ys = np.empty(_CHUNK)
+    zs = np.empty(_CHUNK)
+    guess = np.empty(_CHUNK, np.int64)
+    cells = np.empty(_CHUNK, np.int64)
+    keys = np.empty(_CHUNK)
+    n_points = points.shape[0]
     n_ground = 0
+    n_ignored = 0
     n_outside = 0
-    for p in range(points.shape[0]):
-        x = np.float64(points[p, 0])
-        y = np.float64(points[p, 1])
-        z = np.float64(points[p, 2])
-        r2 = x * x + y * y
-        if not (np.isfinite(z) and r2 >= _MIN_RANGE2_M2 and r2 < np.inf):
-            counts[2] += 1
-            continue
-        if use_arc and not (lo_cos * y - lo_sin * x >= 0.0 and hi_cos * y - hi_sin * x < 0.0):
-            n_outside += 1
-            continue
-        fi = np.floor((x - x_min) / res)
-        fj = np.floor((y - y_min) / res)
-        inside = (fi >= 0.0) & (fi < height) & (fj >= 0.0) & (fj < width)
-        cell = int(fi) * width + int(fj) if inside else n_cells
-        # Bin: guess from the atan table on the octant-reduced slope, then walk to the
-        # unique bin that passes the boundary test (the guess is within one bin, and the
-        # test has exactly one solution for a point off the origin, so the walk ends).
-        # Inlined: a helper taking the tables costs two reference counts per call.
-        ax = abs(x)
-        ay = abs(y)
-        if ay <= ax:
-            angle = atan_lut[int(ay / ax * lut_scale)]
-        else:
-            angle = _HALF_PI - atan_lut[int(ax / ay * lut_scale)]
-        if x < 0.0:
-            angle = _PI - angle
-        if y < 0.0:
-            angle = _TWO_PI - angle
-        k = min(int(angle * bin_scale), n_bins - 1)
-        while True:
-            if bcos[k] * y - bsin[k] * x < 0.0:
-                k = k - 1 if k > 0 else n_bins - 1
-            elif bcos[k + 1] * y - bsin[k + 1] * x >= 0.0:
-                k = k + 1 if k < n_bins - 1 else 0
-            else:
-                break
-        ground = pa * x + pb * y + pc * z + pd < ground_threshold
-        n_ground += ground
-        # Branch-free on purpose: ground and nearer/farther are unpredictable per return.
-        occupied[cell] |= not ground
-        slot = k + n_bins if ground else k
-        key = -r2 if ground else r2
-        old_key = bin_key[slot]
-        old_cell = bin_cell[slot]
-        better = (key < old_key) | ((key == old_key) & (cell < old_cell))
-        bin_key[slot] = key if better else old_key
-        bin_cell[slot] = cell if better else old_cell
+    for start in range(0, n_points, _CHUNK):
+        stop = min(start + _CHUNK, n_points)
+        m = 0
+        for p in range(start, stop):
+            x = np.float64(points[p, 0])
+            y = np.float64(points[p, 1])
+            z = np.float64(points[p, 2])
+            r2 = x * x + y * y
+            # Branches, not flags: a scan comes in azimuth order, so they predict well.
+            if not (np.isfinite(z) and r2 >= _MIN_RANGE2_M2 and r2 < np.inf):
+                n_ignored += 1
+                continue
+            if not (all_bins or (lo_cos * y - lo_sin * x >= 0.0 and hi_cos * y - hi_sin * x < 0.0)):
+                n_outside += 1
+                continue
+            xs[m] = x
+            ys[m] = y
+            zs[m] = z
+            m += 1
+        for q in range(m):
+            x = xs[q]
+            y = ys[q]
+            z = zs[q]
+            fi = np.floor((x - x_min) / res)
+            fj = np.floor((y - y_min) / res)
+            inside = (fi >= 0.0) & (fi < height) & (fj >= 0.0) & (fj < width)
+            cells[q] = int(fi) * width + int(fj) if inside else n_cells
+            ax = abs(x)
+            ay = abs(y)
+            swap = ay > ax
+            angle = _atan01((ax if swap else ay) / (ay if swap else ax))
+            angle = _HALF_PI - angle if swap else angle
+            angle = _PI - angle if x < 0.0 else angle
+            angle = _TWO_PI - angle if y < 0.0 else angle
+            k = int(angle * bin_scale)
+            ground = pa * x + pb * y + pc * z + pd < ground_threshold
+            guess[q] = min(k, n_bins - 1) + (n_bins if ground else 0)
+            keys[q] = -(x * x + y * y) if ground else x * x + y * y
+        for q in range(m):
+            x = xs[q]
+            y = ys[q]
+            ground = guess[q] >= n_bins
+            k = guess[q] - n_bins if ground else guess[q]
+            # Walk from the guess (within a bin) to the unique bin that passes the
+            # boundary test; the test has exactly one solution off the origin.
+            while True:
+                if bcos[k] * y - bsin[k] * x < 0.0:
+                    k = k - 1 if k > 0 else n_bins - 1
+                elif bcos[k + 1] * y - bsin[k + 1] * x >= 0.0:
+                    k = k + 1 if k < n_bins - 1 else 0
+                else:
+                    break
+            n_ground += ground
+            cell = cells[q]
+            # Branch-free on purpose: ground and nearer/farther are unpredictable.
+            occupied[cell] |= not ground
+            slot = k + n_bins if ground else k
+            key = keys[q]
+            old_key = bin_key[slot]
+            old_cell = bin_cell[slot]
+            better = (key < old_key) | ((key == old_key) & (cell < old_cell))
+            bin_key[slot] = key if better else old_key
+            bin_cell[slot] = cell if better else old_cell
+    counts = np.zeros(4, np.int64)
     counts[0] = n_ground
-    counts[1] = points.shape[0] - counts[2] - n_outside - n_ground
+    counts[1] = n_points - n_ignored - n_outside - n_ground
+    counts[2] = n_ignored
     counts[3] = n_outside
     return occupied[:n_cells].reshape((height, width)), bin_key, bin_cell, counts
 

@@ -37,7 +37,6 @@ def kernel_scan(
         ground.threshold_m,
         table.boundary_cos,
         table.boundary_sin,
-        table.atan_lut,
         arc[0],
         arc[1],
         grid.x_min_m,

@@ -7,8 +7,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from click.testing import CliRunner
-
 from rdbev_cli.main import cli
+
 from rdbev_data.store import open_dataset
 
 

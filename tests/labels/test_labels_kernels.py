@@ -20,7 +20,6 @@ from reference import (
 from rdbev_data.config import GridSpec, LabelConfig
 from rdbev_data.errors import ConfigError
 from rdbev_data.labels import (
-    ATAN_LUT_SIZE,
     bin_table,
     compose_states,
     ground_mask,
@@ -141,7 +140,6 @@ def test_bin_table() -> None:
     assert table.boundary_cos.shape == (7201,) and table.centre_cos.shape == (7200,)
     assert table.boundary_cos[1800] == 0.0 and table.boundary_sin[3600] == 0.0
     assert (table.boundary_cos[-1], table.boundary_sin[-1]) == (1.0, 0.0)
-    assert table.atan_lut.shape == (ATAN_LUT_SIZE + 1,)
     assert not table.boundary_cos.flags.writeable
     np.testing.assert_allclose(
         np.degrees(np.arctan2(table.centre_sin, table.centre_cos))[:3], [0.025, 0.075, 0.125]
