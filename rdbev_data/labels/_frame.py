@@ -154,8 +154,10 @@ def _check_points(points: np.ndarray) -> np.ndarray:
         raise LabelError(
             f"points must be an array (N, 4) of x, y, z, intensity; got shape {shape!r}"
         )
-    if points.dtype not in (np.float32, np.float64):
-        raise LabelError(f"points must be float32 (or float64), got dtype {points.dtype!r}")
+    if points.dtype.kind != "f" or points.dtype.itemsize not in (4, 8):
+        raise LabelError(f"points must be float32 (or float64), got dtype {points.dtype.name!r}")
+    if not points.dtype.isnative:
+        points = points.astype(points.dtype.newbyteorder("="))
     return points
 
 

@@ -33,18 +33,23 @@ in-grid path).  The cell holding the return that ended the ray is marked as well
 centre ray passes up to ``r * bin_deg / 2`` beside that return, and the occluder's own
 cell is observed by definition.
 
-The centre azimuth, rather than the return's own azimuth, keeps rays independent of
-which return of the bin ended them (the ray of a bin is fixed; only its length varies),
-which is what makes "adding a return beyond a ray's end never changes the cells before
-it" hold.
+The centre azimuth, rather than the return's own azimuth, keeps each bin's ray fixed
+whichever return ended it (only its length varies), so a return added beyond a ray's
+end changes no cell the ray crossed before its end: it either changes nothing (the bin
+already ends at a nearer obstacle) or lengthens the same ray.
 
 Cells: row ``i = floor((x - x_min) / res)``, column ``j = floor((y - y_min) / res)`` in
-float64 (:class:`~rdbev_data.config.GridSpec`).
+float64 (:class:`~rdbev_data.config.GridSpec`); the grid box is ``H * res`` by
+``W * res`` from ``(x_min, y_min)``.
 
 States (uint8): 0 outside the radar HFOV, 1 unknown (in the HFOV, not observed),
 2 free (observed, no non-ground return), 3 occupied (observed, at least one non-ground
-return).  With ``occluded_occupied_observed`` an occupied cell counts as observed even
-where no ray reached it.
+return).  ``occluded_occupied_observed`` (:class:`~rdbev_data.config.LabelConfig`):
+False (default, the paper's reading): observed means marked by a ray as above, so a
+cell holding returns behind the nearest obstacle of every bin that covers it is
+unknown (1), even though it holds returns.  True: every cell holding a non-ground
+return also counts as observed, so it is occupied (3) wherever it lies in the HFOV;
+ground returns behind an occluder still observe nothing.
 """
 
 from __future__ import annotations

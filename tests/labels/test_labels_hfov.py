@@ -118,13 +118,25 @@ def test_labeler_reuses_a_given_mask_and_checks_its_shape() -> None:
         ([[1.0, 2.0, 3.0, 4.0]], r"got shape None"),
         (
             np.zeros((5, 4), np.int32),
-            r"points must be float32 \(or float64\), got dtype dtype\('int32'\)",
+            r"points must be float32 \(or float64\), got dtype 'int32'",
         ),
+        (np.zeros((5, 4), np.float16), r"got dtype 'float16'"),
     ],
 )
 def test_label_frame_rejects_bad_points(points, message: str) -> None:
     with pytest.raises(LabelError, match=message):
         label_frame(points, GridSpec(0.5), RadarConfig(), LabelConfig())
+
+
+def test_label_frame_takes_float64_and_big_endian_points() -> None:
+    points = random_cloud(np.random.default_rng(1), 3000)
+    grid = GridSpec(0.5)
+    want = label_frame(points, grid, RadarConfig())
+    np.testing.assert_array_equal(label_frame(points.astype(np.float64), grid, RadarConfig()), want)
+    np.testing.assert_array_equal(label_frame(points.astype(">f4"), grid, RadarConfig()), want)
+    np.testing.assert_array_equal(
+        label_frame(np.asfortranarray(points[:, :3]), grid, RadarConfig()), want
+    )
 
 
 def test_label_frame_of_an_empty_cloud_is_all_unknown_in_the_hfov() -> None:

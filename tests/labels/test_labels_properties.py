@@ -138,15 +138,16 @@ radars = st.builds(
 
 
 @SETTINGS
-@given(clouds(max_points=400), radars, st.sampled_from([0.5, 1.3]))
+@given(clouds(max_points=400), radars, st.sampled_from([0.5, 1.3]), st.booleans())
 def test_cells_outside_the_hfov_are_always_0(
-    points: np.ndarray, radar: RadarConfig, res: float
+    points: np.ndarray, radar: RadarConfig, res: float, occluded: bool
 ) -> None:
     grid = GridSpec(res)
+    config = LabelConfig(occluded_occupied_observed=occluded)
     mask = hfov_mask(grid, radar)
-    labeler = FrameLabeler(grid, radar)
-    states = labeler.label(points)
+    states = FrameLabeler(grid, radar, config).label(points)
     assert (states[~mask] == 0).all()
     assert (states[mask] > 0).all()
     # skipping the bins that cannot reach the HFOV changes nothing
-    np.testing.assert_array_equal(states, FrameLabeler(grid, radar, hfov_only=False).label(points))
+    everything = FrameLabeler(grid, radar, config, hfov_only=False)
+    np.testing.assert_array_equal(states, everything.label(points))
