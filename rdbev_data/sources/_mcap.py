@@ -189,7 +189,10 @@ class McapLogReader(MessageReaderBase):
             if ci.message_index_length:
                 f.seek(ci.chunk_offset + ci.chunk_length)
                 block = np.frombuffer(f.read(ci.message_index_length), np.uint8)
-                self._index_times(block)
+                try:
+                    self._index_times(block)
+                except ValueError:
+                    return False  # a damaged index: the data section is scanned instead
             else:
                 loaded = self._load(f, self._parts[-1])
                 if loaded is not None:
@@ -204,8 +207,12 @@ class McapLogReader(MessageReaderBase):
             strict=True,
         ):
             body = block[b : b + n]
+            if n < 6:
+                raise ValueError(f"message index record of {n} bytes")
             cid = int(body[0]) | (int(body[1]) << 8)
             (nbytes,) = struct.unpack("<I", body[2:6].tobytes())
+            if 6 + nbytes > n or nbytes % 16:
+                raise ValueError(f"message index entries of {nbytes} bytes in a {n}-byte record")
             pairs = body[6 : 6 + nbytes].view("<u8").astype(np.int64)
             times = pairs[0::2]
             self._add_times(np.full(times.shape[0], cid, np.int32), times)

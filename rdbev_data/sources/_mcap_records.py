@@ -35,6 +35,7 @@ MAGIC = b"\x89MCAP0\r\n"
 FOOTER_BYTES = 1 + 8 + 20 + len(MAGIC)
 MESSAGE_HEADER_BYTES = 22  # channel u16, sequence u32, log_time u64, publish_time u64
 _MAX_RECORD_BYTES = 1 << 40
+MAX_UNCOMPRESSED_BYTES = 1 << 32  # one chunk; writers make chunks of a few MB
 
 
 class OP:
@@ -190,6 +191,12 @@ def decompress(data: bytes, compression: str, uncompressed_size: int) -> bytes:
     """Chunk records: raises ValueError for an unknown compression or corrupt data."""
     if compression == "":
         return data
+    if not 0 <= uncompressed_size <= MAX_UNCOMPRESSED_BYTES:
+        # also what zstandard would allocate for a frame without a content size
+        raise ValueError(
+            f"chunk declares {uncompressed_size} uncompressed bytes (at most "
+            f"{MAX_UNCOMPRESSED_BYTES} are read)"
+        )
     if compression == "zstd":
         import zstandard
 
