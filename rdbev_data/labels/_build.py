@@ -30,6 +30,7 @@ from .. import __version__
 from ..config import GridSpec, LabelConfig, RadarConfig
 from ..errors import ConfigError, LabelError
 from ._frame import FrameLabeler
+from ._kernels import bin_table
 
 __all__ = ["LABEL_ALGORITHM", "LabelsReport", "SequenceLabelStats", "build_labels"]
 
@@ -229,6 +230,9 @@ def build_labels(
             raise ConfigError(
                 f"label option override {config_overrides!r} is invalid: {exc}"
             ) from None
+    bin_table(config.bin_deg)  # a bad bin size fails here, before any work
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"--workers {workers!r} must be an integer >= 1")
     radar = dataset.rig.radar
     sequences = [info for info in dataset.sequences() if info.n_frames > 0]
     if not sequences:

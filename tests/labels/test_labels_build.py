@@ -174,6 +174,8 @@ def test_errors(labels_dataset: MakeDataset, tmp_path: Path) -> None:
         build_labels(path, -0.5)
     with pytest.raises(ConfigError, match=r"labels.bin_deg = 0.07 must divide 360"):
         build_labels(path, 0.5, config_overrides={"bin_deg": 0.07})
+    with pytest.raises(ConfigError, match=r"--workers 0 must be an integer >= 1"):
+        build_labels(path, 0.5, workers=0)
     assert open_dataset(path).sequence("seq-a").label_resolutions() == []
 
 
