@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..errors import SimError
+from ..radar import FaultSpec
 
 __all__ = ["FAULT_KEYS", "parse_fault_spec"]
 
@@ -21,12 +22,10 @@ FAULT_KEYS: dict[str, str] = {
 }
 
 
-def parse_fault_spec(text: str) -> Any:
+def parse_fault_spec(text: str) -> FaultSpec:
     """``"drop=0.01,dup=0.005,reorder=0.01,corrupt=0.001"`` -> a
     :class:`rdbev_data.radar.FaultSpec` (rates are per datagram; ``distance`` is the
     largest reorder distance in datagrams).  Keys: see :data:`FAULT_KEYS`."""
-    from ..radar import FaultSpec
-
     values: dict[str, Any] = {}
     for item in (part.strip() for part in text.split(",")):
         if not item:

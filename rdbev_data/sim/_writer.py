@@ -34,6 +34,10 @@ import numpy as np
 
 from ..config import RigConfig, default_rig, rig_to_toml
 from ..errors import SimError
+from ..lidar import encode_pointcloud2
+from ..parallel import make_executor
+from ..radar import FaultSpec, encode_frame_datagrams, inject_faults
+from ..sources import LogWriter, encode_packet_cdr
 from ._objects import SurfaceClass
 from ._sequence import LidarEvent, RadarEvent, SequenceSim, SimOptions, frame_count
 from ._truth import TruthWriter
@@ -127,8 +131,6 @@ class _SequenceLog:
     """The open writer(s) of one sequence, fed in receive-time order through a heap."""
 
     def __init__(self, paths: list[Path], fmt: str, options: SimOptions) -> None:
-        from ..sources import LogWriter
-
         self.fmt = fmt
         self.options = options
         self._heap: list[tuple[int, int, int, bytes]] = []
@@ -154,8 +156,6 @@ class _SequenceLog:
 
     def flush_until(self, time_ns: int | None) -> None:
         """Write every queued datagram received at or before ``time_ns`` (None: all)."""
-        from ..sources import encode_packet_cdr
-
         opts = self.options
         while self._heap and (time_ns is None or self._heap[0][0] <= time_ns):
             t, _, _, dg = heapq.heappop(self._heap)
@@ -214,11 +214,13 @@ def datagram_times_ns(start_ns: int, datagrams: list[bytes], link_bits_per_s: fl
 
 
 def _simulate_one(
-    sim: SequenceSim, out: Path, fmt: str, faults: Any, overwrite: bool, notify: ProgressFn
+    sim: SequenceSim,
+    out: Path,
+    fmt: str,
+    faults: FaultSpec | None,
+    overwrite: bool,
+    notify: ProgressFn,
 ) -> SequenceReport:
-    from ..lidar import encode_pointcloud2
-    from ..radar import encode_frame_datagrams, inject_faults
-
     opts = sim.options
     paths = _log_paths(out, sim.seq_id, fmt)
     staging = out / STAGING_DIR / sim.seq_id
@@ -304,7 +306,7 @@ def _sequence_task(
     options: SimOptions,
     out: Path,
     fmt: str,
-    faults: Any,
+    faults: FaultSpec | None,
     overwrite: bool,
     progress: ProgressFn = _noop,
 ) -> SequenceReport:
@@ -320,7 +322,7 @@ def simulate(
     seconds: float = 10.0,
     seed: int = 0,
     fmt: str = "mcap",
-    faults: Any = None,
+    faults: FaultSpec | None = None,
     rig: RigConfig | None = None,
     options: SimOptions | None = None,
     overwrite: bool = False,
@@ -384,8 +386,6 @@ def simulate(
             report.sequences.append(seq_report)
             notify("sequence_done", {"report": seq_report})
     else:
-        from ..parallel import make_executor
-
         for task in tasks:  # frames are counted when a whole sequence is back
             notify(
                 "sequence",
