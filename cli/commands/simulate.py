@@ -25,7 +25,8 @@ from .._common import echo_json, reports_errors
 def _print_report(report: SimReport, elapsed_s: float) -> None:
     totals = report.totals()
     click.echo(
-        f"simulated {len(report.sequences)} sequences x {report.seconds:g} s "
+        f"simulated {len(report.sequences)} sequence{'s' * (len(report.sequences) != 1)} "
+        f"x {report.seconds:g} s "
         f"({totals['radar_frames']} radar frames, {totals['lidar_scans']} LiDAR scans, "
         f"{totals['datagrams']} datagrams) as {report.format} into {report.out_dir} "
         f"in {elapsed_s:.1f} s"
