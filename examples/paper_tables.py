@@ -6,8 +6,9 @@
 The dataset needs labels at 0.5, 0.4 and 0.35 m (``rdbev labels DATASET --res 0.4`` ...).
 Seven runs, each trained, predicted on the val split and evaluated with
 :func:`rdbev_data.eval.evaluate`; the A+B / full RD / 0.5 m run is shared by the three
-tables.  A run whose checkpoint already holds every epoch is reused (an interrupted one
-is resumed), so rerunning the script only does what is missing.  Prints the tables
+tables.  A finished run in OUT/runs is reused and an interrupted one resumed, so rerunning
+the script only does what is missing (a run started with other settings is an error:
+choose another --out).  Prints the tables
 (Chirp configuration | AP | IoU; Variant | AP | IoU | UHR; Resolution | AP | IoU) and
 writes OUT/tables.json with every evaluation.
 """
@@ -59,7 +60,7 @@ def table(title: str, header: Sequence[str], rows: list[list[str]]) -> str:
 
 def run_all(args: argparse.Namespace, names: Sequence[str]) -> dict[str, Any]:
     from rdbev_data.eval import evaluate
-    from rdbev_data.model import load_checkpoint, predict, train
+    from rdbev_data.model import predict, train
 
     out = Path(args.out)
     results = {}
@@ -67,24 +68,25 @@ def run_all(args: argparse.Namespace, names: Sequence[str]) -> dict[str, Any]:
         chirps, rd_ablation, res_m = RUNS[name]
         run_dir = out / "runs" / name
         resume = (run_dir / "checkpoint.pt").exists()
-        if not resume or load_checkpoint(run_dir).epoch < args.epochs:
-            print(f"== {name}: chirps {chirps}, RD {rd_ablation}, {res_m} m", file=sys.stderr)
-            train(
-                args.dataset,
-                run_dir,
-                res_m=res_m,
-                preset=args.preset,
-                chirps=chirps,
-                rd_ablation=rd_ablation,
-                epochs=args.epochs,
-                batch_size=args.batch_size,
-                lr=args.lr,
-                seed=args.seed,
-                device=args.device,
-                workers=args.workers,
-                resume=resume,
-                progress=not args.quiet,
-            )
+        print(f"== {name}: chirps {chirps}, RD {rd_ablation}, {res_m} m", file=sys.stderr)
+        # resume=True finishes an interrupted run and is a no-op for a finished one; it
+        # refuses a run started with other settings (then choose another --out)
+        train(
+            args.dataset,
+            run_dir,
+            res_m=res_m,
+            preset=args.preset,
+            chirps=chirps,
+            rd_ablation=rd_ablation,
+            epochs=args.epochs,
+            batch_size=args.batch_size,
+            lr=args.lr,
+            seed=args.seed,
+            device=args.device,
+            workers=args.workers,
+            resume=resume,
+            progress=not args.quiet,
+        )
         preds = predict(
             run_dir,
             args.dataset,

@@ -39,7 +39,7 @@ if TYPE_CHECKING:
         grid_for_res,
         model_config,
     )
-    from ._data import RdBevFrames, cube_to_input, labels_to_targets
+    from ._data import EmptySplitError, RdBevFrames, cube_to_input, labels_to_targets
     from ._loss import masked_focal_loss
     from ._metrics import StreamingAP
     from ._network import NORM_EPS, RdBevNet, build_model, count_parameters, normalize_rd
@@ -55,6 +55,7 @@ __all__ = [
     "RD_ABLATIONS",
     "TORCH_MISSING",
     "Checkpoint",
+    "EmptySplitError",
     "ModelConfig",
     "RdBevFrames",
     "RdBevNet",
@@ -105,13 +106,17 @@ _LOCATIONS: dict[str, tuple[str, bool]] = {
         for n in (
             "CHECKPOINT_NAME",
             "Checkpoint",
+            "EmptySplitError",
             "checkpoint_path",
             "file_sha256",
             "load_checkpoint",
             "save_checkpoint",
         )
     },
-    **{n: ("_data", True) for n in ("RdBevFrames", "cube_to_input", "labels_to_targets")},
+    **{
+        n: ("_data", True)
+        for n in ("EmptySplitError", "RdBevFrames", "cube_to_input", "labels_to_targets")
+    },
     "masked_focal_loss": ("_loss", True),
     **{
         n: ("_network", True)

@@ -30,7 +30,11 @@ from ..config import GridSpec, RigConfig, format_res
 from ..errors import LabelError, ModelError
 from ._config import grid_for_res
 
-__all__ = ["RdBevFrames", "cube_to_input", "labels_to_targets"]
+__all__ = ["EmptySplitError", "RdBevFrames", "cube_to_input", "labels_to_targets"]
+
+
+class EmptySplitError(ModelError):
+    """The requested split of the dataset holds no frames."""
 
 
 def cube_to_input(cube: np.ndarray) -> torch.Tensor:
@@ -83,7 +87,7 @@ class RdBevFrames(Dataset):
         self.rig: RigConfig = dataset.rig
         infos = [s for s in dataset.sequences(split) if s.n_frames > 0]
         if not infos:
-            raise ModelError(
+            raise EmptySplitError(
                 f"{self.location}: split {split!r} has no frames; choose a split that holds "
                 "sequences (see `rdbev info`)"
             )

@@ -28,7 +28,7 @@ from .. import __version__
 from ..errors import ModelError
 from ._checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
 from ._config import TrainConfig, model_config
-from ._data import RdBevFrames
+from ._data import EmptySplitError, RdBevFrames
 from ._loss import masked_focal_loss
 from ._metrics import StreamingAP
 from ._network import build_model, count_parameters
@@ -369,10 +369,8 @@ def _optional_split(
 ) -> RdBevFrames | None:
     try:
         return RdBevFrames(dataset, split, res_m, storage_options=storage_options)
-    except ModelError as exc:
-        if "has no frames" in str(exc):
-            return None
-        raise
+    except EmptySplitError:
+        return None
 
 
 def _train_step(

@@ -227,3 +227,6 @@ def test_paper_tables_example(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
     }
     assert example.main(args) == 0  # finished runs are reused, not retrained
     assert mtimes == {p: p.stat().st_mtime_ns for p in mtimes}
+    more = [a if a != "1" else "2" for a in args]
+    assert example.main(more) == 1  # a finished run with other settings is refused
+    assert "these differ: epochs 2 (run has 1)" in capsys.readouterr().err
