@@ -1,0 +1,156 @@
+"""Logs cut short at many byte offsets: ``rdbev inspect`` and ``rdbev ingest`` either take
+the complete part and say where the log stopped, or fail with one error line (exit 1);
+never a traceback.  Where a container allows partial delivery (pcap, pcapng, MCAP), the
+frames before the cut must all be ingested, bit-exact."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import hardening_logs as hl
+import numpy as np
+import pytest
+
+from rdbev_data.sync import pair_frames
+
+pytestmark = pytest.mark.slow
+
+_TOLERANCE_NS = int(round(500 / 18 * 1e6))  # the ingest default: half a radar period
+
+
+def _build(kind: str, root: Path) -> tuple[hl.SynthLog, Path]:
+    """(log, the file of it that gets cut)."""
+    root.mkdir(parents=True, exist_ok=True)
+    if kind == "pcap":
+        log = hl.write_log(root / "drive_pcap", "pcap", seconds=0.5, seed=1)
+        return log, log.path / "radar.pcap"
+    if kind == "pcapng":
+        log = hl.write_pcapng_log(root / "drive_pcapng", seconds=0.5, seed=2)
+        return log, log.path / "radar.pcapng"
+    if kind == "mcap":
+        log = hl.write_uncompressed_mcap_log(root / "drive.mcap", seconds=0.5, seed=3)
+        return log, log.path
+    if kind == "mcap-zstd":
+        log = hl.write_log(root / "drive_zstd.mcap", "mcap", seconds=0.5, seed=4)
+        return log, log.path
+    if kind == "rosbag1":
+        log = hl.write_log(root / "drive.bag", "rosbag1", seconds=0.5, seed=5)
+        return log, log.path
+    fmt, folder = {
+        "rosbag2-mcap": ("rosbag2", "drive_bag"),
+        "rosbag2-sqlite3": ("rosbag2-sqlite3", "drive_sqlite"),
+    }[kind]
+    log = hl.write_log(root / folder, fmt, seconds=0.5, seed=6)
+    (storage,) = [p for p in log.path.iterdir() if p.suffix in (".mcap", ".db3")]
+    return log, storage
+
+
+def _record_ends(kind: str, data: bytes) -> list[int]:
+    if kind == "pcap":
+        return hl.pcap_record_ends(data)
+    if kind == "pcapng":
+        return hl.pcapng_packet_ends(data)
+    if kind == "mcap":
+        return hl.mcap_message_ends(data)
+    return []
+
+
+def _cuts(kind: str, data: bytes) -> list[int]:
+    """Offsets to cut at: inside the magic and header, inside a record header, a
+    datagram or a chunk, exactly at a record boundary, inside the summary."""
+    size = len(data)
+    cuts = {0, 3, 20, size // 7, size // 3 + 5, size // 2, (3 * size) // 4 + 1, size - 30, size - 1}
+    ends = _record_ends(kind, data)
+    if ends:
+        cuts |= {ends[0] - 5, ends[len(ends) // 3] + 7, ends[len(ends) // 2], ends[-1] - 40}
+    return sorted(c for c in cuts if 0 <= c < size)
+
+
+def _cut_copy(log: hl.SynthLog, cut_file: Path, offset: int, dst: Path) -> Path:
+    """A copy of the log (file or folder) with ``cut_file`` cut at ``offset``."""
+    if log.path.is_dir():
+        shutil.copytree(log.path, dst)
+        target = dst / cut_file.relative_to(log.path)
+    else:
+        dst = dst.with_suffix(log.path.suffix)
+        shutil.copy(log.path, dst)
+        target = dst
+    with target.open("r+b") as fh:
+        fh.truncate(offset)
+    return dst
+
+
+def _expected_frames(kind: str, log: hl.SynthLog, data: bytes, offset: int) -> int | None:
+    """Frames a partial reader must deliver from the log cut at ``offset`` (None where
+    the container does not promise partial delivery)."""
+    ends = _record_ends(kind, data)
+    if not ends:
+        return None
+    complete = sum(1 for e in ends if e <= offset)
+    if kind == "mcap":
+        order = [m.stream for m in hl.open_log(log.path).messages()]
+        head = order[:complete]
+        got = hl.delivered_before(log, head.count(hl.RADAR_TOPIC), head.count(hl.LIDAR_TOPIC))
+    else:  # the radar capture is cut, lidar.mcap beside it is whole
+        got = hl.delivered_before(log, complete, None)
+    if not got.radar or not got.lidar:
+        return 0
+    pairs = pair_frames(
+        np.array(log.radar_times)[got.radar], np.array(log.lidar_times)[got.lidar], _TOLERANCE_NS
+    )
+    return len(pairs)
+
+
+KINDS = ["pcap", "pcapng", "mcap", "mcap-zstd", "rosbag1", "rosbag2-mcap", "rosbag2-sqlite3"]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_cut_logs_ingest_their_complete_part_or_fail_in_one_line(tmp_path, kind) -> None:
+    log, cut_file = _build(kind, tmp_path / "logs")
+    rig = hl.write_rig(tmp_path / "rig.toml")
+    data = cut_file.read_bytes()
+    outcomes = []
+    for offset in _cuts(kind, data):
+        where = _cut_copy(log, cut_file, offset, tmp_path / f"cut{offset}")
+        inspected = hl.invoke(["inspect", str(where), "--json"])
+        out = tmp_path / f"cut{offset}.zarr"
+        result = hl.invoke(["ingest", str(where), "-o", str(out), "--rig", str(rig), "--json", "-"])
+        expected = _expected_frames(kind, log, data, offset)
+        outcomes.append((offset, result.exit_code))
+        if result.exit_code == 1:
+            assert not expected, (
+                f"{kind} cut at {offset}: {expected} frames lie before the cut but ingest "
+                f"failed: {result.stderr}"
+            )
+            continue
+        report = json.loads(result.stdout)
+        assert hl.check_dataset_matches_log(out, log) == report["frames"]
+        assert hl.invoke(["validate", str(out)], expect=(0,))
+        if expected is not None:
+            assert report["frames"] == expected, f"{kind} cut at {offset}"
+        if offset < len(data) and expected is not None:
+            # the report says where the cut log stopped (a cut on a record boundary of a
+            # capture cannot be told from a whole file)
+            (src,) = [
+                s
+                for s in report["recordings"][0]["log"]["sources"]
+                if Path(s["path"]).name == where.name or Path(s["path"]).suffix == cut_file.suffix
+            ]
+            ends = _record_ends(kind, data)
+            if kind == "mcap" and offset >= ends[-1]:
+                # every message was read; only the summary is gone, and the report says so
+                assert any("no MCAP footer" in w for w in src["warnings"]), src
+            elif offset not in ends:
+                assert src["truncated_at"] is not None and src["truncated_at"] <= offset, src
+                assert any("cut short" in w for w in src["warnings"]), src
+            inspected_src = [
+                s for s in json.loads(inspected.stdout)["sources"] if s["path"] == src["path"]
+            ]
+            if inspected.exit_code == 0 and src["truncated_at"] is not None:
+                assert inspected_src[0]["truncated_at"] == src["truncated_at"]
+    # the cuts exercised both outcomes where the container allows partial delivery
+    codes = {code for _, code in outcomes}
+    if kind in ("pcap", "pcapng", "mcap"):
+        assert codes == {0, 1}, outcomes
