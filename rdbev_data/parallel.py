@@ -11,20 +11,28 @@ coordinator) owns the root record, the index and consolidation.
 - ``scheduler="tcp://HOST:PORT"`` or the ``DASK_SCHEDULER_ADDRESS`` setting: a Dask
   distributed cluster (the ``dask`` extra).  A task lost with a killed worker is
   retried by Dask; tasks are written so a retry replaces a half-written temporary
-  group and never duplicates a sequence.
+  group and never duplicates a sequence.  The address is checked first (within
+  ``connect_timeout_s``): a malformed one, nothing listening, no Dask reply or a
+  worker's address instead of the scheduler's is a :class:`ConfigError` naming it.
 """
 
 from __future__ import annotations
 
+import asyncio
+import gc
 import os
+import socket
+import uuid
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from multiprocessing import get_context
 from typing import Any, Protocol
 
 from .errors import ConfigError
 
 __all__ = ["DaskExecutor", "Executor", "ProcessExecutor", "SerialExecutor", "make_executor"]
+
+_TCP_SCHEMES = ("tcp", "tls", "ws", "wss")
 
 
 class Executor(Protocol):
@@ -64,23 +72,37 @@ class ProcessExecutor:
 
 
 class DaskExecutor:
-    def __init__(self, address: str, retries: int = 2) -> None:
+    def __init__(self, address: str, retries: int = 2, *, connect_timeout_s: float = 10.0) -> None:
         try:
             from distributed import Client
         except ImportError:
             raise ConfigError(
                 f"--scheduler {address!r} needs the dask extra: pip install 'rdbev-data[dask]'"
             ) from None
+        # Address and reachability are checked before a Client exists: a Client whose
+        # construction fails is left half-built, and its finaliser, run later by the
+        # garbage collector in whatever thread, can deadlock the next Client's start.
+        _probe_scheduler(address, connect_timeout_s)
         try:
-            self._client = Client(address, timeout="10s")
-        except (OSError, TimeoutError) as exc:
-            raise ConfigError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from None
+            self._client = Client(address, timeout=f"{connect_timeout_s}s", set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as exc:
+            gc.collect()  # finalise the half-built Client now, in this thread
+            raise ConfigError(
+                f"cannot connect to the Dask scheduler at {address!r}: {exc}; check that "
+                "it is a Dask scheduler (dask scheduler) and --scheduler / DASK_SCHEDULER_ADDRESS"
+            ) from None
         self.retries = retries
         self.name = f"dask({address})"
 
     def map(self, fn: Callable[..., Any], args: Sequence[tuple[Any, ...]]) -> Iterator[Any]:
+        # Keys unique per call: Client.submit hands back the existing future for a key
+        # it already holds, so keys repeated across calls (say, fn name and position)
+        # would give a second map the first map's results.
+        token = uuid.uuid4().hex
         futures = [
-            self._client.submit(fn, *a, pure=False, retries=self.retries, key=f"{fn.__name__}-{i}-{os.getpid()}")
+            self._client.submit(
+                fn, *a, pure=False, retries=self.retries, key=f"{fn.__name__}-{token}-{i}"
+            )
             for i, a in enumerate(args)
         ]
         for fut in futures:
@@ -90,13 +112,69 @@ class DaskExecutor:
         self._client.close()
 
 
-def make_executor(workers: int = 1, scheduler: str | None = None) -> Executor:
-    """The executor for ``--workers`` / ``--scheduler`` (or ``DASK_SCHEDULER_ADDRESS``)."""
+def _probe_scheduler(address: str, timeout_s: float) -> None:
+    """:class:`ConfigError` unless ``address`` parses and a Dask scheduler answers there
+    within ``timeout_s`` (a Client alone waits forever on a server that accepts the
+    connection but never replies, such as a wrong port)."""
+    from distributed.comm import get_address_host_port, parse_address
+    from distributed.comm.registry import backends
+
+    try:
+        scheme, _ = parse_address(address)
+        if scheme not in backends:
+            raise ValueError(f"unknown address scheme {scheme!r}")
+        host_port = get_address_host_port(address) if scheme in _TCP_SCHEMES else None
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(
+            f"--scheduler {address!r} is not a Dask scheduler address ({exc}); give it as tcp://HOST:PORT"
+        ) from None
+    unreachable = (
+        f"cannot reach the Dask scheduler at {address!r}: {{}}; start it (dask scheduler) "
+        "or check --scheduler / DASK_SCHEDULER_ADDRESS"
+    )
+    try:
+        if host_port is not None:  # fails at once where nothing listens
+            socket.create_connection(host_port, timeout=timeout_s).close()
+        with ThreadPoolExecutor(1) as pool:  # its own event loop, even if the caller runs one
+            reply = pool.submit(asyncio.run, _identity(address, timeout_s)).result()
+    except TimeoutError:
+        raise ConfigError(unreachable.format(f"no Dask reply within {timeout_s} s")) from None
+    except OSError as exc:
+        raise ConfigError(unreachable.format(exc)) from None
+    kind = reply.get("type") if isinstance(reply, dict) else None
+    if kind != "Scheduler":
+        raise ConfigError(
+            f"{address!r} answers as {kind!r}, not as a Dask scheduler; give the scheduler's address"
+        )
+
+
+async def _identity(address: str, timeout_s: float) -> Any:
+    from distributed.comm import connect
+
+    async def ask() -> Any:
+        comm = await connect(address, timeout=timeout_s)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    return await asyncio.wait_for(ask(), timeout_s)
+
+
+def make_executor(
+    workers: int = 1, scheduler: str | None = None, *, connect_timeout_s: float = 10.0
+) -> Executor:
+    """The executor for ``--workers`` / ``--scheduler`` (or ``DASK_SCHEDULER_ADDRESS``).
+
+    ``connect_timeout_s`` bounds the wait for a Dask scheduler; an unreachable or
+    malformed address is a :class:`ConfigError` naming it.
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"--workers {workers!r} must be an integer >= 1")
     address = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")
     if address:
-        return DaskExecutor(address)
-    if workers < 1:
-        raise ConfigError(f"--workers {workers!r} must be >= 1")
+        return DaskExecutor(address, connect_timeout_s=connect_timeout_s)
     if workers == 1:
         return SerialExecutor()
     return ProcessExecutor(workers)

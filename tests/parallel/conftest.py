@@ -1,0 +1,30 @@
+"""Fixtures of the executor tests: real Dask clusters (see parallel_cluster.py), torn
+down after the test even when it fails."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from parallel_cluster import DaskCluster, start_cluster, stop_cluster
+
+
+@pytest.fixture(scope="module")
+def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DaskCluster]:
+    """A cluster shared by the tests of a module (do not kill its workers)."""
+    cluster = start_cluster(tmp_path_factory.mktemp("dask"))
+    try:
+        yield cluster
+    finally:
+        stop_cluster(cluster)
+
+
+@pytest.fixture
+def fresh_dask_cluster(tmp_path: Path) -> Iterator[DaskCluster]:
+    """A cluster of its own, for a test that kills workers."""
+    cluster = start_cluster(tmp_path / "dask")
+    try:
+        yield cluster
+    finally:
+        stop_cluster(cluster)

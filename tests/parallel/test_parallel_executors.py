@@ -1,0 +1,251 @@
+"""`rdbev_data.parallel`: serial, process pool and a real Dask cluster give the same
+results in submission order; a worker killed mid-task loses nothing; `make_executor`
+picks the executor and refuses bad settings with one clear error."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from parallel_cluster import DaskCluster
+from parallel_tasks import digest, fail_on, pid_after, write_result
+
+from rdbev_data.errors import ConfigError
+from rdbev_data.parallel import (
+    DaskExecutor,
+    Executor,
+    ProcessExecutor,
+    SerialExecutor,
+    make_executor,
+)
+
+# Later tasks finish first, so results in order prove the executor reorders them.
+DIGEST_ARGS = [(seed, 50 + seed, 0.05 * (5 - seed)) for seed in range(6)]
+EXPECTED = [digest(seed, n) for seed, n, _ in DIGEST_ARGS]
+
+
+@pytest.fixture
+def executors() -> Iterator[list[Executor]]:
+    made: list[Executor] = []
+    yield made
+    for executor in made:
+        executor.close()
+
+
+def test_serial_and_process_pool_agree(executors: list[Executor]) -> None:
+    serial, pool = make_executor(1), make_executor(2)
+    executors += [serial, pool]
+    assert isinstance(serial, SerialExecutor) and serial.name == "serial"
+    assert isinstance(pool, ProcessExecutor) and pool.name == "processes(2)"
+    assert list(serial.map(digest, DIGEST_ARGS)) == EXPECTED
+    assert list(pool.map(digest, DIGEST_ARGS)) == EXPECTED
+    assert list(pool.map(digest, [])) == []
+    pids = set(pool.map(pid_after, [(0.2,)] * 4))
+    assert len(pids) == 2 and os.getpid() not in pids, "expected two spawned worker processes"
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_task_errors_propagate(executors: list[Executor], workers: int) -> None:
+    executor = make_executor(workers)
+    executors.append(executor)
+    results = executor.map(fail_on, [(1, 2), (2, 2), (3, 2)])
+    assert next(results) == 10
+    with pytest.raises(ValueError, match="task 2 refuses to run"):
+        next(results)
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, True, "2"])
+def test_workers_must_be_a_positive_integer(
+    workers: object, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    with pytest.raises(ConfigError, match=rf"--workers {workers!r} must be an integer >= 1"):
+        make_executor(workers)  # type: ignore[arg-type]
+    # Checked before any scheduler is contacted.
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", "tcp://127.0.0.1:9")
+    with pytest.raises(ConfigError, match="--workers"):
+        make_executor(workers)  # type: ignore[arg-type]
+
+
+def closed_port() -> int:
+    """A loopback port nothing listens on (bound, then closed)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port: int = probe.getsockname()[1]
+    return port
+
+
+@pytest.mark.timeout(60)
+def test_unreachable_scheduler_is_a_config_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    address = f"tcp://127.0.0.1:{closed_port()}"
+    with pytest.raises(
+        ConfigError, match=rf"cannot reach the Dask scheduler at '{address}': .*refused"
+    ):
+        make_executor(scheduler=address, connect_timeout_s=0.5)
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", address)
+    with pytest.raises(
+        ConfigError,
+        match=rf"cannot reach the Dask scheduler at '{address}'.*DASK_SCHEDULER_ADDRESS",
+    ):
+        make_executor(connect_timeout_s=0.5)
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", "")
+    assert isinstance(make_executor(), SerialExecutor), "an empty setting means no scheduler"
+
+
+@pytest.mark.timeout(60)
+def test_silent_server_is_not_waited_on_forever() -> None:
+    """Something that accepts the connection but never answers (a wrong port) is an
+    error after the timeout; a bare Client would wait there forever."""
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen(8)
+        address = f"tcp://127.0.0.1:{listener.getsockname()[1]}"
+        with pytest.raises(
+            ConfigError,
+            match=rf"cannot reach the Dask scheduler at '{address}': no Dask reply within 0.5 s",
+        ):
+            make_executor(scheduler=address, connect_timeout_s=0.5)
+
+
+@pytest.mark.parametrize(
+    ("address", "match"),
+    [
+        ("nonsense", r"--scheduler 'nonsense' is not a Dask scheduler address \(missing port"),
+        (
+            "http://127.0.0.1:8786",
+            r"--scheduler 'http://127\.0\.0\.1:8786' is not a Dask scheduler address \(unknown address scheme",
+        ),
+    ],
+)
+def test_malformed_scheduler_address(address: str, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        make_executor(scheduler=address, connect_timeout_s=0.5)
+
+
+def test_missing_dask_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    with pytest.raises(
+        ConfigError, match=r"--scheduler 'tcp://h:1' needs the dask extra: pip install"
+    ):
+        make_executor(scheduler="tcp://h:1")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+class TestDaskCluster:
+    def test_same_results_as_serial(
+        self, dask_cluster: DaskCluster, executors: list[Executor]
+    ) -> None:
+        executor = make_executor(scheduler=dask_cluster.address, connect_timeout_s=30)
+        executors.append(executor)
+        assert (
+            isinstance(executor, DaskExecutor) and executor.name == f"dask({dask_cluster.address})"
+        )
+        assert list(executor.map(digest, DIGEST_ARGS)) == EXPECTED
+        assert list(executor.map(digest, DIGEST_ARGS)) == EXPECTED, "a second map of the same tasks"
+        pids = set(executor.map(pid_after, [(0.3,)] * 4))
+        assert pids == set(dask_cluster.worker_pids), "both workers should have run tasks"
+
+    def test_interleaved_maps_keep_their_own_results(
+        self, dask_cluster: DaskCluster, executors: list[Executor]
+    ) -> None:
+        """Two maps of one function alive at once must not share task keys (the keys
+        used to be the function name and position, so the second map got the first
+        map's results)."""
+        executor = make_executor(scheduler=dask_cluster.address, connect_timeout_s=30)
+        executors.append(executor)
+        first = executor.map(digest, [(1, 5)])
+        second = executor.map(digest, [(2, 5)])
+        assert next(first) == digest(1, 5)
+        assert next(second) == digest(2, 5)
+
+    def test_scheduler_from_the_environment(
+        self, dask_cluster: DaskCluster, executors: list[Executor], monkeypatch: pytest.MonkeyPatch
+    ) -> None:
+        monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", dask_cluster.address)
+        executor = make_executor(4, connect_timeout_s=30)  # the scheduler wins over workers
+        executors.append(executor)
+        assert executor.name == f"dask({dask_cluster.address})"
+        assert list(executor.map(digest, DIGEST_ARGS[:2])) == EXPECTED[:2]
+        # An explicit --scheduler wins over the environment.
+        monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", f"tcp://127.0.0.1:{closed_port()}")
+        executor = make_executor(scheduler=dask_cluster.address, connect_timeout_s=30)
+        executors.append(executor)
+        assert executor.name == f"dask({dask_cluster.address})"
+
+    def test_worker_address_is_refused(self, dask_cluster: DaskCluster) -> None:
+        from distributed import Client
+
+        with Client(dask_cluster.address, timeout="30s", set_as_default=False) as client:
+            worker = sorted(client.scheduler_info()["workers"])[0]
+        with pytest.raises(
+            ConfigError, match=rf"'{worker}' answers as 'Worker', not as a Dask scheduler"
+        ):
+            make_executor(scheduler=worker, connect_timeout_s=30)
+
+    def test_task_errors_propagate(
+        self, dask_cluster: DaskCluster, executors: list[Executor]
+    ) -> None:
+        executor = make_executor(scheduler=dask_cluster.address, connect_timeout_s=30)
+        executors.append(executor)
+        results = executor.map(fail_on, [(1, 2), (2, 2)])
+        assert next(results) == 10
+        with pytest.raises(ValueError, match="task 2 refuses to run"):
+            next(results)
+
+    def test_killed_worker_task_is_retried_on_the_other(
+        self, fresh_dask_cluster: DaskCluster, executors: list[Executor], tmp_path: Path
+    ) -> None:
+        cluster = fresh_dask_cluster
+        out = tmp_path / "results"
+        out.mkdir()
+        executor = make_executor(scheduler=cluster.address, connect_timeout_s=30)
+        executors.append(executor)
+        killed: dict[str, int] = {}
+
+        def kill_first_busy_worker() -> None:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not killed:
+                for marker in sorted(out.glob("attempt-*")):
+                    task, pid = (int(part) for part in marker.name.split("-")[1:])
+                    if pid in cluster.worker_pids:
+                        os.kill(pid, signal.SIGKILL)  # mid-task: it sleeps after its marker
+                        killed.update(task=task, pid=pid)
+                        return
+                time.sleep(0.01)
+
+        killer = threading.Thread(target=kill_first_busy_worker, daemon=True)
+        killer.start()
+        n_tasks = 4
+        try:
+            results = list(executor.map(write_result, [(str(out), i, 1.0) for i in range(n_tasks)]))
+        finally:
+            killer.join(timeout=65)
+        assert killed, "no task started on a worker within 60 s"
+        dead = next(w for w in cluster.workers if w.pid == killed["pid"])
+        assert dead.wait(timeout=10) == -signal.SIGKILL
+        survivor = next(pid for pid in cluster.worker_pids if pid != killed["pid"])
+
+        assert [r["task"] for r in results] == list(range(n_tasks))
+        assert results[killed["task"]]["pid"] == survivor, (
+            "the lost task should rerun on the other worker"
+        )
+        attempts = sorted(p.name for p in out.glob(f"attempt-{killed['task']}-*"))
+        assert attempts == sorted(
+            [f"attempt-{killed['task']}-{killed['pid']}", f"attempt-{killed['task']}-{survivor}"]
+        )
+        files = sorted(p.name for p in out.iterdir() if not p.name.startswith("attempt-"))
+        assert files == [f"result-{i}.json" for i in range(n_tasks)], (
+            "one result per task, no temporary leftovers"
+        )
+        for i in range(n_tasks):
+            record = json.loads((out / f"result-{i}.json").read_text())
+            assert record == {"task": i, "pid": results[i]["pid"], "square": i * i}
