@@ -199,3 +199,73 @@ def check_dataset_matches_log(out: Path, log: SynthLog) -> int:
             np.testing.assert_array_equal(seq.points(k), log.points[j])
         total += seq.n_frames
     return total
+
+
+def write_timed_log(
+    path: Path,
+    fmt: str,
+    radar_clock_ns: list[int],
+    lidar_clock_ns: list[int],
+    *,
+    seed: int = 0,
+) -> SynthLog:
+    """A log whose frames carry the given (possibly jumping, repeated) receive times.
+
+    Frames are written in list order (the order they arrived in), each stamped with its
+    clock value: ``fmt`` "pcap" writes radar.pcap (record times as given, in file
+    order) and lidar.mcap beside it in the folder ``path``; "mcap" writes one file."""
+    from ingest_logs import SMALL_SHAPE
+
+    from rdbev_data.lidar import encode_pointcloud2
+    from rdbev_data.radar import encode_frame_datagrams
+    from rdbev_data.records import CubeFrame
+    from rdbev_data.sources import encode_packet_cdr
+
+    rng = np.random.default_rng(seed)
+    cubes = [
+        rng.integers(-2000, 2000, size=(*SMALL_SHAPE, 2), dtype=np.int16) for _ in radar_clock_ns
+    ]
+    points = []
+    for k in range(len(lidar_clock_ns)):
+        pts = rng.uniform(-30, 30, size=(50 + k, 4)).astype(np.float32)
+        points.append(pts)
+    radar_msgs: list[list[tuple[int, bytes]]] = []
+    counter = 0
+    for i, (t, cube) in enumerate(zip(radar_clock_ns, cubes, strict=True)):
+        frame = CubeFrame(cube=cube, frame_counter=1000 + i, sensor_time=(i + 1) << 32, time_ns=t)
+        dgs = encode_frame_datagrams(frame, message_counter=counter)
+        counter = (counter + len(dgs)) % 65536
+        radar_msgs.append([(t + 2000 * j, d) for j, d in enumerate(dgs)])
+    lidar_msgs = []
+    for t, pts in zip(lidar_clock_ns, points, strict=True):
+        n = pts.shape[0]
+        cdr = encode_pointcloud2(
+            pts[:, 0],
+            pts[:, 1],
+            pts[:, 2],
+            pts[:, 3],
+            np.zeros(n, np.uint16),
+            np.zeros(n, np.float32),
+            t,
+        )
+        lidar_msgs.append((t, cdr))
+    if fmt == "pcap":
+        path.mkdir(parents=True, exist_ok=True)
+        with LogWriter(path / "radar.pcap", "pcap") as pw:
+            for frame_msgs in radar_msgs:
+                for t, d in frame_msgs:
+                    pw.write_datagram(t, PORT, d)
+        with LogWriter(path / "lidar.mcap", "mcap") as mw:
+            mw.add_stream(LIDAR_TOPIC, "sensor_msgs/msg/PointCloud2")
+            for t, cdr in lidar_msgs:
+                mw.write(LIDAR_TOPIC, t, cdr)
+    else:
+        with LogWriter(path, fmt) as w:
+            w.add_stream(RADAR_TOPIC, "ethernet_msgs/msg/Packet")
+            w.add_stream(LIDAR_TOPIC, "sensor_msgs/msg/PointCloud2")
+            for frame_msgs in radar_msgs:
+                for t, d in frame_msgs:
+                    w.write(RADAR_TOPIC, t, encode_packet_cdr(d, t, receiver_port=PORT))
+            for t, cdr in lidar_msgs:
+                w.write(LIDAR_TOPIC, t, cdr)
+    return SynthLog(path, cubes, list(radar_clock_ns), list(lidar_clock_ns), points, {})
