@@ -23,6 +23,7 @@ from .._common import echo_json, reports_errors
     "--output",
     "out",
     required=True,
+    metavar="OUT",
     help="Folder to write (a new path, or an earlier export with --overwrite).",
 )
 @click.option(
