@@ -116,7 +116,14 @@ def run_demo(
     def do_sim() -> bool:
         if (sim_dir / "simulation.json").is_file():
             return False
-        simulate(sim_dir, sequences=options.sequences, seconds=options.seconds, seed=options.seed)
+        # simulation.json is written last: without it a partial folder is simulated again.
+        simulate(
+            sim_dir,
+            sequences=options.sequences,
+            seconds=options.seconds,
+            seed=options.seed,
+            overwrite=True,
+        )
         return True
 
     def do_ingest() -> bool:
