@@ -51,6 +51,7 @@ from ._schemas import schema_problems
 __all__ = ["validate_dataset"]
 
 _MAX_CORRUPT_REPORTED = 10
+_MAX_READ_BYTES = 1 << 30  # one shard read by the checksum check (real ones: a few MB)
 
 
 def validate_dataset(
@@ -272,9 +273,34 @@ class _SequenceCheck:
             self._check_shape(layout, array, name)
         if not prefix and layout.path not in self.arrays:
             self.arrays[layout.path] = array
-        if self.check_data:
+        if self.check_data and self._readable(layout, array, name):
             _read_all(array, "frame" if dims[:1] == ("frame",) else "row", name, self.problems)
         return array
+
+    def _readable(self, layout: ArrayLayout, array: zarr.Array, name: str) -> bool:
+        """Whether the checksum read may go ahead: a hostile shape must not make it
+        allocate petabytes or walk 10^12 empty rows.  Row counts that differ from the
+        record are reported by the shape checks; reading them would prove nothing."""
+        n = self.n or 0
+        rows = array.shape[0]
+        if layout.kind == "points":
+            if rows > n * LIMITS.points_per_frame:
+                self.problem(
+                    f"{name}: not read: {rows} points, more than {n} frames x the limit "
+                    f"{LIMITS.points_per_frame}"
+                )
+                return False
+        elif rows != (n + 1 if layout.kind == "edges" else n):
+            return False
+        shard_rows = min(array.shards[0] if array.shards else array.chunks[0], rows)
+        read_bytes = shard_rows * int(np.prod(array.shape[1:], dtype=object)) * array.dtype.itemsize
+        if read_bytes > _MAX_READ_BYTES:
+            self.problem(
+                f"{name}: not read: shape {array.shape!r} needs {read_bytes} bytes per shard "
+                f"(more than {_MAX_READ_BYTES})"
+            )
+            return False
+        return True
 
     def _check_shape(self, layout: ArrayLayout, array: zarr.Array, name: str) -> None:
         n = self.n or 0
