@@ -32,6 +32,7 @@ from ._layout import (
     LABEL_STATE,
     LABELS,
     LIMITS,
+    POINT_FIELDS,
     SEQUENCES,
     check_cube_shape,
     parse_label_key,
@@ -231,6 +232,12 @@ class SequenceReader:
         if rel == "radar/cube":
             check_cube_shape(
                 tuple(array.shape[1:]), f"{self._handle.location}: {self.path}/radar/cube"
+            )
+        elif array.shape[1:] != ((len(POINT_FIELDS),) if rel == "lidar/points" else ()):
+            # a hostile row shape must not turn one frame's read into gigabytes
+            raise DatasetError(
+                f"{self._handle.location}: {self.path}/{rel} has shape {array.shape!r}, "
+                f"expected {'(P, 4)' if rel == 'lidar/points' else '(n,)'}; run `rdbev validate`"
             )
 
     @functools.cached_property
