@@ -36,6 +36,8 @@ FOOTER_BYTES = 1 + 8 + 20 + len(MAGIC)
 MESSAGE_HEADER_BYTES = 22  # channel u16, sequence u32, log_time u64, publish_time u64
 _MAX_RECORD_BYTES = 1 << 40
 MAX_UNCOMPRESSED_BYTES = 1 << 32  # one chunk; writers make chunks of a few MB
+_PIECE_BYTES = 4 << 20
+_FAST_BYTES = 64 << 20
 
 
 class OP:
@@ -192,7 +194,6 @@ def decompress(data: bytes, compression: str, uncompressed_size: int) -> bytes:
     if compression == "":
         return data
     if not 0 <= uncompressed_size <= MAX_UNCOMPRESSED_BYTES:
-        # also what zstandard would allocate for a frame without a content size
         raise ValueError(
             f"chunk declares {uncompressed_size} uncompressed bytes (at most "
             f"{MAX_UNCOMPRESSED_BYTES} are read)"
@@ -200,10 +201,28 @@ def decompress(data: bytes, compression: str, uncompressed_size: int) -> bytes:
     if compression == "zstd":
         import zstandard
 
+        # decompress() allocates the frame's content size (or max_output_size) up front,
+        # so only chunks of a plausible size take that fast path; larger ones are
+        # streamed in pieces and can never allocate more than they really inflate to.
+        pieces, total = [], 0
         try:
-            return zstandard.ZstdDecompressor().decompress(data, max_output_size=uncompressed_size)
+            if (
+                uncompressed_size <= _FAST_BYTES
+                and zstandard.frame_content_size(data) == uncompressed_size
+            ):
+                pieces = [zstandard.ZstdDecompressor().decompress(data)]
+                total = len(pieces[0])
+            else:
+                with zstandard.ZstdDecompressor().stream_reader(data) as reader:
+                    while total <= uncompressed_size and (piece := reader.read(_PIECE_BYTES)):
+                        total += len(piece)
+                        pieces.append(piece)
         except zstandard.ZstdError as exc:
             raise ValueError(f"zstd: {exc}") from exc
+        if total != uncompressed_size:
+            got = "more" if total > uncompressed_size else f"{total} bytes"
+            raise ValueError(f"zstd: the chunk inflates to {got}; it declares {uncompressed_size}")
+        return pieces[0] if len(pieces) == 1 else b"".join(pieces)
     if compression == "lz4":
         import lz4.frame
 
