@@ -271,3 +271,75 @@ def test_mcap_chunk_declaring_a_huge_uncompressed_size_is_skipped(log_seeds, tmp
     assert re.search(
         r"chunk at byte \d+ skipped: chunk declares 9223372036854775808", reader.warnings[-1]
     )
+
+
+def _mcap_with_one_zstd_chunk(records: bytes, declared: int, content_size: bool) -> bytes:
+    """Magic, header, one zstd chunk holding ``records`` that declares ``declared``
+    uncompressed bytes, data end; no summary or footer (the reader scans)."""
+    import zstandard
+
+    compressed = zstandard.ZstdCompressor(write_content_size=content_size).compress(records)
+    body = (
+        struct.pack("<QQQI", 0, 0, declared, 0)
+        + struct.pack("<I", 4)
+        + b"zstd"
+        + struct.pack("<Q", len(compressed))
+        + compressed
+    )
+    header = struct.pack("<I", 4) + b"ros2" + struct.pack("<I", 0)
+    return (
+        b"\x89MCAP0\r\n"
+        + bytes([0x01])
+        + struct.pack("<Q", len(header))
+        + header
+        + bytes([0x06])
+        + struct.pack("<Q", len(body))
+        + body
+        + bytes([0x0F])
+        + struct.pack("<Q", 4)
+        + b"\0\0\0\0"
+    )
+
+
+def _chunk_records(data: bytes) -> bytes:
+    import zstandard
+
+    ((_, at, _),) = [r for r in _mcap_records(data) if r[0] == 0x06][:1]
+    body = at + 9
+    (clen,) = struct.unpack_from("<I", data, body + 28)
+    (rlen,) = struct.unpack_from("<Q", data, body + 32 + clen)
+    start = body + 32 + clen + 8
+    return zstandard.ZstdDecompressor().decompress(data[start : start + rlen])
+
+
+def test_mcap_zstd_chunk_declaring_gigabytes_allocates_nothing_of_it(log_seeds, tmp_path) -> None:
+    """A zstd frame without a content size and a chunk claiming 4 GiB: zstandard's
+    decompress(max_output_size=) would allocate the claim; the reader (in a child limited
+    to 2 GiB of address space) skips the chunk as corrupt instead."""
+    seeds, _ = log_seeds
+    records = _chunk_records(seeds["mcap"])
+    path = tmp_path / "claim.mcap"
+    path.write_bytes(_mcap_with_one_zstd_chunk(records, 1 << 32, content_size=False))
+    child = (
+        "import resource, sys, json; resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))\n"
+        "from rdbev_data.sources import open_log\n"
+        "r = open_log(sys.argv[1]); n = sum(1 for _ in r.messages())\n"
+        "print(json.dumps([n, r.skipped, r.warnings]))\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", child, str(path)], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    n, skipped, warnings = json.loads(proc.stdout)
+    assert n == 0 and skipped == {"corrupt_chunk": 1}
+    assert any(f"inflates to {len(records)} bytes; it declares 4294967296" in w for w in warnings)
+
+
+@pytest.mark.parametrize("content_size", [True, False])
+def test_mcap_zstd_chunk_with_the_true_size_reads(log_seeds, tmp_path, content_size) -> None:
+    seeds, _ = log_seeds
+    records = _chunk_records(seeds["mcap"])
+    path = tmp_path / "ok.mcap"
+    path.write_bytes(_mcap_with_one_zstd_chunk(records, len(records), content_size))
+    reader = ft.open_log(path)
+    assert sum(1 for _ in reader.messages()) == 8 and reader.skipped == {}
