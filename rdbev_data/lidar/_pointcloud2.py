@@ -191,8 +191,9 @@ def _copy_columns(
     order: str,
     strides: tuple[int, int],
 ) -> None:
-    # float64 values beyond float32 become inf here and are then dropped as non-finite.
-    with np.errstate(over="ignore"):
+    # float64 values beyond float32 become inf here, and signalling NaNs (any bit pattern
+    # can be one) raise the invalid flag; both are then dropped as non-finite points.
+    with np.errstate(over="ignore", invalid="ignore"):
         for column in PointColumn:
             field = chosen.get(column)
             if field is None:
