@@ -26,6 +26,7 @@ import struct
 import sys
 import tempfile
 import traceback
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -283,7 +284,9 @@ def pointcloud2_seeds() -> list[bytes]:
 
 def run_pointcloud2(cdr: bytes) -> None:
     def go() -> None:
-        frame = decode_pointcloud2(cdr, 7)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)  # garbage must not print warnings
+            frame = decode_pointcloud2(cdr, 7)
         if frame.points.dtype != np.float32 or frame.points.ndim != 2:
             raise AssertionError(f"bad points {frame.points.dtype} {frame.points.shape}")
         if frame.points.shape[1] != 4 or not np.isfinite(frame.points).all():

@@ -343,3 +343,15 @@ def test_mcap_zstd_chunk_with_the_true_size_reads(log_seeds, tmp_path, content_s
     path.write_bytes(_mcap_with_one_zstd_chunk(records, len(records), content_size))
     reader = ft.open_log(path)
     assert sum(1 for _ in reader.messages()) == 8 and reader.skipped == {}
+
+
+def test_pointcloud2_signalling_nan_is_dropped_without_a_warning() -> None:
+    """float64 fields holding a signalling NaN (found by bench_fuzz: numpy warned
+    'invalid value encountered in cast' on stderr)."""
+    cdr = bytearray(ft._generic_cloud(False, False))
+    row_step_at = cdr.index(struct.pack("<I", 5 * 32))  # row_step, then the data length
+    data_at = cdr.index(struct.pack("<I", 5 * 32), row_step_at + 4) + 4
+    cdr[data_at : data_at + 8] = struct.pack("<Q", 0x7FF0000000000001)  # x of point 0
+    ft.run_pointcloud2(bytes(cdr))
+    frame = ft.decode_pointcloud2(bytes(cdr), 0)
+    assert frame.points.shape == (4, 4) and frame.dropped_nonfinite == 1
