@@ -123,9 +123,10 @@ class DatasetWriter:
         self._record = record
         self.path.mkdir(parents=True, exist_ok=True)
         root = zarr.open_group(LocalStore(self.path), mode="a", zarr_format=3)
-        if not append:
-            # An append leaves the finalized record as it is until finalize(), so a
-            # failed or interrupted append changes nothing readers see.
+        if not append and not (existing is not None and existing.get("complete") is True):
+            # An append, or a rerun over a finalized dataset, leaves the finalized record
+            # as it is until finalize(), so readers keep reading it meanwhile and a failed
+            # or interrupted run changes nothing they see.
             root.attrs[ROOT_KEY] = record
         root.require_group(SEQUENCES)
         self.removed_leftovers = remove_leftovers(self.path / SEQUENCES)
