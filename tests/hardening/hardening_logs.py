@@ -21,10 +21,21 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "ingest"))
 sys.path.insert(0, str(HERE.parent / "sources"))
 
-from ingest_logs import LIDAR_TOPIC, PORT, RADAR_TOPIC, SynthLog, small_rig, write_log, write_rig  # noqa: E402,F401
+from ingest_logs import (  # noqa: E402,F401
+    LIDAR_TOPIC,
+    PORT,
+    RADAR_TOPIC,
+    SMALL_SHAPE,
+    T0_NS,
+    SynthLog,
+    small_rig,
+    write_log,
+    write_rig,
+)
 from rdbev_cli.main import cli  # noqa: E402
 from sources_helpers import Section, build_pcapng  # noqa: E402
 
+from rdbev_data.config import RigConfig, rig_to_toml  # noqa: E402,F401
 from rdbev_data.sources import LogWriter, open_log  # noqa: E402
 from rdbev_data.store import open_dataset  # noqa: E402
 
@@ -208,23 +219,24 @@ def write_timed_log(
     lidar_clock_ns: list[int],
     *,
     seed: int = 0,
+    shape: tuple[int, int, int, int] = SMALL_SHAPE,
+    full_range: bool = False,
 ) -> SynthLog:
     """A log whose frames carry the given (possibly jumping, repeated) receive times.
 
     Frames are written in list order (the order they arrived in), each stamped with its
     clock value: ``fmt`` "pcap" writes radar.pcap (record times as given, in file
-    order) and lidar.mcap beside it in the folder ``path``; "mcap" writes one file."""
-    from ingest_logs import SMALL_SHAPE
-
+    order) and lidar.mcap beside it in the folder ``path``; "mcap" writes one file.
+    Cubes have ``shape`` (chirp, rx, range, doppler); ``full_range`` draws them from all
+    of int16 (incompressible, for a dataset of a known size)."""
     from rdbev_data.lidar import encode_pointcloud2
     from rdbev_data.radar import encode_frame_datagrams
     from rdbev_data.records import CubeFrame
     from rdbev_data.sources import encode_packet_cdr
 
     rng = np.random.default_rng(seed)
-    cubes = [
-        rng.integers(-2000, 2000, size=(*SMALL_SHAPE, 2), dtype=np.int16) for _ in radar_clock_ns
-    ]
+    lo, hi = (-32768, 32768) if full_range else (-2000, 2000)
+    cubes = [rng.integers(lo, hi, size=(*shape, 2), dtype=np.int16) for _ in radar_clock_ns]
     points = []
     for k in range(len(lidar_clock_ns)):
         pts = rng.uniform(-30, 30, size=(50 + k, 4)).astype(np.float32)
@@ -269,3 +281,21 @@ def write_timed_log(
             for t, cdr in lidar_msgs:
                 w.write(LIDAR_TOPIC, t, cdr)
     return SynthLog(path, cubes, list(radar_clock_ns), list(lidar_clock_ns), points, {})
+
+
+def rig_with_cube(shape: tuple[int, int, int, int]) -> RigConfig:
+    """The small test rig with radar cubes of ``shape`` (chirp, rx, range, doppler)."""
+    import dataclasses
+
+    rig = small_rig()
+    n_chirp, n_rx, n_range, n_doppler = shape
+    radar = dataclasses.replace(
+        rig.radar,
+        chirp_labels=tuple("ABCDEFGH"[:n_chirp]),
+        chirp_tx=tuple((0,) for _ in range(n_chirp)),
+        n_rx=n_rx,
+        rx_positions_m=tuple(0.002 * i for i in range(n_rx)),
+        n_range=n_range,
+        n_doppler=n_doppler,
+    )
+    return dataclasses.replace(rig, radar=radar)
