@@ -8,8 +8,10 @@ process, frames/s of:
 1. floor: ``np.load(mmap_mode="r")`` and a copy of each frame (page cache warm);
 2. floor + conversion: the same plus :func:`cube_to_input` (int16 -> float32 reorder);
 3. store: ``SequenceReader.cube(i)`` per frame (decompression + checksum);
-4. the model's DataLoader (``RdBevFrames``, batch 4, labels) with 0, 1 and 2 workers;
-   the first pass (with worker start-up) and a second pass (persistent workers).
+4. the model's loader (:func:`batch_loader` over ``RdBevFrames``: batch 4, with labels,
+   each batch read straight into its shared-memory buffers) with 0, 1 and 2 workers;
+   the first pass (with worker start-up) and the best later pass (persistent workers);
+5. the same with torch's default per-item fetch + ``default_collate`` (a copy more).
 
 Each number is the best of ``--repeats`` passes over all frames, with its ratio to the
 memory-mapped floor (1).
@@ -30,7 +32,7 @@ import numpy as np
 import torch
 
 from rdbev_data.config import GridSpec, SplitConfig, SyncConfig, default_rig
-from rdbev_data.model import RdBevFrames, cube_to_input
+from rdbev_data.model import RdBevFrames, batch_loader, cube_to_input
 from rdbev_data.store import DatasetWriter, consolidate, open_dataset, write_labels
 
 SOURCE = {"path": "bench.mcap", "format": "mcap", "size_bytes": 0, "sha256": "0" * 64}
@@ -41,6 +43,7 @@ def build(root: Path, n_frames: int) -> tuple[Path, Path]:
     rig = default_rig()
     rng = np.random.default_rng(0)
     shape = rig.radar.cube_shape
+    shutil.rmtree(root / "bench.zarr", ignore_errors=True)  # --keep: rebuild from scratch
     cubes = np.lib.format.open_memmap(
         root / "cubes.npy", mode="w+", dtype=np.int16, shape=(n_frames, *shape)
     )
@@ -120,9 +123,7 @@ def main() -> None:
         ]
         frames = RdBevFrames(ds_path, "train", 0.5)
         for workers in (0, 1, 2):
-            loader = torch.utils.data.DataLoader(
-                frames, batch_size=4, num_workers=workers, persistent_workers=workers > 0
-            )
+            loader = batch_loader(frames, 4, workers=workers)
             t0 = time.perf_counter()
             for _ in loader:
                 pass
@@ -132,9 +133,22 @@ def main() -> None:
                 for _ in loader:
                     pass
 
-            rows.append((f"DataLoader {workers} workers, first pass", first))
-            rows.append((f"DataLoader {workers} workers", best_rate(n, args.repeats, run)))
+            rows.append((f"batch_loader {workers} workers, first pass", first))
+            rows.append((f"batch_loader {workers} workers", best_rate(n, args.repeats, run)))
             del loader
+        for workers in (0, 2):
+            per_item = torch.utils.data.DataLoader(
+                frames, batch_size=4, num_workers=workers, persistent_workers=workers > 0
+            )
+            run(per_item)
+
+            def run_items(loader: torch.utils.data.DataLoader = per_item) -> None:
+                for _ in loader:
+                    pass
+
+            rate = best_rate(n, args.repeats, run_items)
+            rows.append((f"per-item DataLoader {workers} workers", rate))
+            del per_item
         width = max(len(name) for name, _ in rows)
         for name, rate in rows:
             print(f"  {name:<{width}}  {rate:8.1f} frames/s  {rate / floor:6.3f} x floor")

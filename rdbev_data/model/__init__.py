@@ -39,7 +39,13 @@ if TYPE_CHECKING:
         grid_for_res,
         model_config,
     )
-    from ._data import EmptySplitError, RdBevFrames, cube_to_input, labels_to_targets
+    from ._data import (
+        EmptySplitError,
+        RdBevFrames,
+        batch_loader,
+        cube_to_input,
+        labels_to_targets,
+    )
     from ._loss import masked_focal_loss
     from ._metrics import StreamingAP
     from ._network import NORM_EPS, RdBevNet, build_model, count_parameters, normalize_rd
@@ -63,6 +69,7 @@ __all__ = [
     "TrainConfig",
     "TrainResult",
     "apply_input_ablation",
+    "batch_loader",
     "build_model",
     "checkpoint_path",
     "count_parameters",
@@ -115,7 +122,13 @@ _LOCATIONS: dict[str, tuple[str, bool]] = {
     },
     **{
         n: ("_data", True)
-        for n in ("EmptySplitError", "RdBevFrames", "cube_to_input", "labels_to_targets")
+        for n in (
+            "EmptySplitError",
+            "RdBevFrames",
+            "batch_loader",
+            "cube_to_input",
+            "labels_to_targets",
+        )
     },
     "masked_focal_loss": ("_loss", True),
     **{

@@ -18,36 +18,49 @@ a fork), never in ``__init__``, so DataLoader workers each hold their own.
 
 from __future__ import annotations
 
+import math
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import BatchSampler, DataLoader, Dataset, Sampler, get_worker_info
 
 from ..config import GridSpec, RigConfig, format_res
 from ..errors import LabelError, ModelError
 from ._config import grid_for_res
 
-__all__ = ["EmptySplitError", "RdBevFrames", "cube_to_input", "labels_to_targets"]
+__all__ = [
+    "EmptySplitError",
+    "RdBevFrames",
+    "batch_loader",
+    "cube_to_input",
+    "labels_to_targets",
+]
 
 
 class EmptySplitError(ModelError):
     """The requested split of the dataset holds no frames."""
 
 
-def cube_to_input(cube: np.ndarray) -> torch.Tensor:
-    """int16 (C, rx, R, D, 2) -> float32 (C, 2 rx, R, D), channels [re rx.., im rx..]."""
+def cube_to_input(cube: np.ndarray, out: torch.Tensor | None = None) -> torch.Tensor:
+    """int16 (C, rx, R, D, 2) -> float32 (C, 2 rx, R, D), channels [re rx.., im rx..].
+
+    ``out``: an existing contiguous float32 (C, 2 rx, R, D) tensor to write into.
+    """
     if cube.ndim != 5 or cube.shape[-1] != 2:
         raise ModelError(f"cube shape {cube.shape!r} is not (chirp, rx, range, doppler, 2)")
     c, rx, r, d, _ = cube.shape
-    # Two plain strided casts into one float32 block: measured faster than a torch
+    if out is None:
+        out = torch.empty((c, 2 * rx, r, d), dtype=torch.float32)
+    # Two plain strided casts into the float32 block: measured faster than a torch
     # permute + copy (the re/im interleave is the innermost axis).
-    out = np.empty((c, 2, rx, r, d), dtype=np.float32)
-    out[:, 0] = cube[..., 0]
-    out[:, 1] = cube[..., 1]
-    return torch.from_numpy(out).view(c, 2 * rx, r, d)
+    block = out.numpy().reshape(c, 2, rx, r, d)
+    block[:, 0] = cube[..., 0]
+    block[:, 1] = cube[..., 1]
+    return out
 
 
 def labels_to_targets(state: np.ndarray) -> dict[str, torch.Tensor]:
@@ -55,6 +68,16 @@ def labels_to_targets(state: np.ndarray) -> dict[str, torch.Tensor]:
     ``unknown`` (state == 1)."""
     s = torch.from_numpy(np.ascontiguousarray(state, dtype=np.uint8))
     return {"target": (s == 3).float(), "sup": s >= 2, "unknown": s == 1}
+
+
+def _batch_buffer(shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
+    """An uninitialised tensor; in a DataLoader worker it lives in shared memory, as
+    ``default_collate`` allocates its output, so sending the batch copies nothing."""
+    if get_worker_info() is None:
+        return torch.empty(shape, dtype=dtype)
+    numel = math.prod(shape)
+    storage = torch.empty(0, dtype=dtype)._typed_storage()._new_shared(numel, device="cpu")
+    return torch.empty(0, dtype=dtype).new(storage).resize_(shape)
 
 
 class RdBevFrames(Dataset):
@@ -149,24 +172,79 @@ class RdBevFrames(Dataset):
             reader = self._readers[seq_id] = self._dataset.sequence(seq_id)
         return reader
 
-    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
-        seq_id, frame = self.locate(int(index))
-        reader = self._reader(seq_id)
-        cube = np.asarray(reader.cube(frame))
-        if cube.shape != self.cube_shape:
-            raise ModelError(
-                f"{self.location}: sequence {seq_id!r} frame {frame}: cube shape {cube.shape!r} "
-                f"differs from the rig's {self.cube_shape!r}"
-            )
-        item = {"rd": cube_to_input(cube), "index": torch.tensor(int(index), dtype=torch.int64)}
+    def __getitem__(self, index: int | Sequence[int]) -> dict[str, torch.Tensor]:
+        """One frame, or with a list of indices the batch of them (tensors with a leading
+        batch axis), read straight into the batch buffers: what :func:`batch_loader`
+        uses, one copy per frame instead of a copy per item plus the collate copy."""
+        if isinstance(index, int | np.integer):
+            batch = self._read([int(index)])
+            return {key: value[0] for key, value in batch.items()}
+        return self._read([int(i) for i in index])
+
+    def _read(self, indices: list[int]) -> dict[str, torch.Tensor]:
+        n = len(indices)
+        c, rx, r, d, _ = self.cube_shape
+        out = {
+            "rd": _batch_buffer((n, c, 2 * rx, r, d), torch.float32),
+            "index": torch.tensor(indices, dtype=torch.int64),
+        }
         if self.with_labels:
-            labels = self._labels.get(seq_id)
-            if labels is None:
-                labels = self._labels[seq_id] = reader.labels(self.res_key)
-            item.update(labels_to_targets(np.asarray(labels[frame])))
-        return item
+            for key, dtype in (
+                ("target", torch.float32),
+                ("sup", torch.bool),
+                ("unknown", torch.bool),
+            ):
+                out[key] = _batch_buffer((n, *self.grid.shape), dtype)
+        for b, index in enumerate(indices):
+            seq_id, frame = self.locate(index)
+            reader = self._reader(seq_id)
+            cube = np.asarray(reader.cube(frame))
+            if cube.shape != self.cube_shape:
+                raise ModelError(
+                    f"{self.location}: sequence {seq_id!r} frame {frame}: cube shape "
+                    f"{cube.shape!r} differs from the rig's {self.cube_shape!r}"
+                )
+            cube_to_input(cube, out["rd"][b])
+            if self.with_labels:
+                labels = self._labels.get(seq_id)
+                if labels is None:
+                    labels = self._labels[seq_id] = reader.labels(self.res_key)
+                state = torch.from_numpy(np.asarray(labels[frame], dtype=np.uint8))
+                out["target"][b].copy_(state == 3)
+                torch.ge(state, 2, out=out["sup"][b])
+                torch.eq(state, 1, out=out["unknown"][b])
+        return out
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state.update(_pid=None, _dataset=None, _readers={}, _labels={})
         return state
+
+
+def batch_loader(
+    frames: RdBevFrames,
+    batch_size: int,
+    *,
+    sampler: Sampler[int] | None = None,
+    workers: int = 0,
+    pin_memory: bool = False,
+    worker_init_fn: Any = None,
+    generator: torch.Generator | None = None,
+) -> DataLoader:
+    """A DataLoader yielding batches of ``frames`` (dicts of batched tensors), in
+    ``sampler`` order (default: dataset order), the last batch possibly smaller.
+
+    Each batch is read by one ``frames[indices]`` call straight into its (in workers:
+    shared-memory) buffers.
+    """
+    order = sampler if sampler is not None else range(len(frames))
+    return DataLoader(
+        frames,
+        sampler=BatchSampler(order, batch_size, drop_last=False),  # type: ignore[arg-type]
+        batch_size=None,
+        num_workers=workers,
+        pin_memory=pin_memory,
+        persistent_workers=workers > 0,
+        worker_init_fn=worker_init_fn,
+        generator=generator,
+    )

@@ -28,7 +28,7 @@ from .. import __version__
 from ..errors import ModelError
 from ._checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
 from ._config import TrainConfig, model_config
-from ._data import EmptySplitError, RdBevFrames
+from ._data import EmptySplitError, RdBevFrames, batch_loader
 from ._loss import masked_focal_loss
 from ._metrics import StreamingAP
 from ._network import build_model, count_parameters
@@ -121,14 +121,12 @@ def _loader(
     sampler: Any = None,
     seed: int = 0,
 ) -> DataLoader:
-    return DataLoader(
+    return batch_loader(
         dataset,
-        batch_size=batch_size,
+        batch_size,
         sampler=sampler,
-        shuffle=False,
-        num_workers=workers,
+        workers=workers,
         pin_memory=device.type == "cuda",
-        persistent_workers=workers > 0,
         worker_init_fn=_seed_worker,
         generator=torch.Generator().manual_seed(seed),
     )
