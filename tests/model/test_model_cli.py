@@ -39,7 +39,20 @@ def test_train_and_predict(dataset: Path, tmp_path: Path) -> None:
     runner = CliRunner()
     run = tmp_path / "run"
     result = runner.invoke(
-        cli, ["train", str(dataset), "--res", "0.4", *FAST, "--json", "-", "-o", str(run)]
+        cli,
+        [
+            "train",
+            str(dataset),
+            "--res",
+            "0.4",
+            "--workers",
+            "1",
+            *FAST,
+            "--json",
+            "-",
+            "-o",
+            str(run),
+        ],
     )
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)

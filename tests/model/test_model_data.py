@@ -13,7 +13,12 @@ torch = pytest.importorskip("torch")
 from model_fixtures import make_dataset  # noqa: E402
 
 from rdbev_data.errors import LabelError, ModelError  # noqa: E402
-from rdbev_data.model import RdBevFrames, cube_to_input, labels_to_targets  # noqa: E402
+from rdbev_data.model import (  # noqa: E402
+    RdBevFrames,
+    batch_loader,
+    cube_to_input,
+    labels_to_targets,
+)
 from rdbev_data.store import open_dataset  # noqa: E402
 
 
@@ -80,6 +85,38 @@ def test_workers_give_the_same_batches(dataset: Path) -> None:
     assert len(plain) == len(forked) == 3
     for a, b in zip(plain, forked, strict=True):
         assert torch.equal(a["rd"], b["rd"]) and torch.equal(a["target"], b["target"])
+
+
+def test_batched_reads_equal_single_items(dataset: Path) -> None:
+    frames = RdBevFrames(dataset, "train", 0.5)
+    batch = frames[[7, 2, 9]]
+    assert tuple(batch["rd"].shape) == (3, 2, 16, 32, 16)
+    assert batch["index"].tolist() == [7, 2, 9]
+    for b, i in enumerate([7, 2, 9]):
+        item = frames[i]
+        for key in ("rd", "target", "sup", "unknown"):
+            assert torch.equal(batch[key][b], item[key]), key
+        state = labels_to_targets(
+            np.asarray(
+                open_dataset(dataset)
+                .sequence(frames.locate(i)[0])
+                .labels("0.5")[frames.locate(i)[1]]
+            )
+        )
+        assert torch.equal(batch["target"][b], state["target"])
+    plain = list(batch_loader(frames, 4))
+    assert [len(b["index"]) for b in plain] == [4, 4, 2]
+    assert torch.cat([b["index"] for b in plain]).tolist() == list(range(10))
+    g = torch.Generator().manual_seed(5)
+    shuffled = list(
+        batch_loader(
+            frames, 4, workers=2, sampler=torch.utils.data.RandomSampler(frames, generator=g)
+        )
+    )
+    order = torch.cat([b["index"] for b in shuffled]).tolist()
+    assert sorted(order) == list(range(10)) and order != list(range(10))
+    for b in shuffled:
+        assert torch.equal(b["rd"], frames[b["index"].tolist()]["rd"])
 
 
 def test_without_labels(dataset: Path) -> None:
