@@ -12,6 +12,10 @@ One item (a dict of tensors) per frame:
 - ``"index"``: int64, the item's position; :meth:`RdBevFrames.locate` maps it to
   (sequence id, frame in sequence).
 
+``frames[[i, j, ...]]`` gives the batch of those frames (each tensor with a leading
+batch axis); :func:`batch_loader` is a DataLoader built on that, the one training and
+prediction use.
+
 Zarr handles are opened on the first ``__getitem__`` of each process (and reopened after
 a fork), never in ``__init__``, so DataLoader workers each hold their own.
 """
