@@ -463,10 +463,9 @@ def ingest(
         )
     for seq in report.sequences:
         seq.split = splits[seq.id]
+    kept_frames = {s["id"]: int(s["n_frames"]) for s in (previous or {}).get("sequences", [])}
     for seq_id, split in splits.items():
-        n = frame_counts.get(seq_id)
-        if n is None:
-            n = len(open_dataset_frames(output, seq_id))
+        n = frame_counts[seq_id] if seq_id in frame_counts else kept_frames[seq_id]
         report.splits[split] = report.splits.get(split, 0) + n
     writer.finalize(splits, report.to_dict())
     return report
@@ -481,10 +480,3 @@ def _root_record(output: str | Path) -> dict[str, Any] | None:
         return dict(open_dataset(output).record)
     except DatasetError:
         return None
-
-
-def open_dataset_frames(output: str | Path, seq_id: str) -> range:
-    """Frames of a sequence kept from an earlier ingest (for the split totals)."""
-    from ..store import open_dataset
-
-    return range(open_dataset(output).sequence(seq_id).n_frames)
