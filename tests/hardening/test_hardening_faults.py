@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import hardening_logs as hl
@@ -30,7 +31,7 @@ def inputs(tmp_path_factory) -> Path:
     """Three recordings (three sequences) and the rig."""
     root = tmp_path_factory.mktemp("fault-inputs")
     for k, name in enumerate(LOGS):
-        hl.write_log(root / name, "mcap", seconds=3.0, seed=20 + k)
+        hl.write_log(root / name, "mcap", seconds=2.0, seed=20 + k)
     hl.write_rig(root / "rig.toml")
     return root
 
@@ -51,16 +52,33 @@ def _run(args: list[str], timeout: float = 120) -> subprocess.CompletedProcess:
     return subprocess.run([*RDBEV, *args], capture_output=True, text=True, timeout=timeout)
 
 
-def _run_killed(args: list[str], delay_s: float) -> int | None:
-    """Start ``rdbev ARGS``, SIGKILL it after ``delay_s``; the exit code if it finished
-    first, else None."""
+def _run_killed(
+    args: list[str], when: Callable[[], bool], extra_s: float, timeout: float = 120
+) -> int | None:
+    """Start ``rdbev ARGS`` and SIGKILL it ``extra_s`` after ``when()`` first holds (polled
+    every few ms); the exit code if it finished first, else None."""
     proc = subprocess.Popen([*RDBEV, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + timeout
     try:
-        return proc.wait(timeout=delay_s)
-    except subprocess.TimeoutExpired:
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
+        while proc.poll() is None and time.monotonic() < deadline:
+            if when():
+                time.sleep(extra_s)
+                break
+            time.sleep(0.003)
+        if proc.poll() is not None:
+            return proc.returncode
         return None
+    finally:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def _names(folder: Path, pattern: str = "*") -> list[str]:
+    try:
+        return sorted(p.name for p in folder.glob(pattern))
+    except OSError:
+        return []
 
 
 def _arrays(path: Path, labels: bool = False) -> dict[str, np.ndarray]:
@@ -117,25 +135,50 @@ def reference(inputs, tmp_path_factory) -> tuple[Path, float]:
     return out, time.perf_counter() - start
 
 
+def _ingest_moments(out: Path) -> list[tuple[str, Callable[[], bool]]]:
+    """Moments of an ingest to kill it at: the dataset just created, a sequence half
+    written (a temporary folder), one and then all three sequences complete (before or
+    during finalize)."""
+    seqs = out / "sequences"
+    return [
+        ("dataset created", lambda: (out / "zarr.json").is_file()),
+        ("a sequence half written", lambda: bool(_names(seqs, ".tmp-*"))),
+        ("one sequence complete", lambda: "a-000" in _names(seqs)),
+        ("all sequences complete", lambda: "c-000" in _names(seqs)),
+    ]
+
+
 @pytest.mark.slow
 def test_sigkilled_ingest_is_finished_by_a_rerun(inputs, reference, tmp_path) -> None:
-    ref, wall_s = reference
+    ref, _ = reference
     want = _arrays(ref)
     rng = np.random.default_rng(7)
-    killed = 0
-    for trial, fraction in enumerate(sorted(rng.uniform(0.3, 0.95, size=4))):
+    killed = []
+    for trial in range(4):
         out = tmp_path / f"trial{trial}.zarr"
-        if _run_killed(_ingest_args(inputs, out), fraction * wall_s) is None:
-            killed += 1
+        what, when = _ingest_moments(out)[trial]
+        if _run_killed(_ingest_args(inputs, out), when, float(rng.uniform(0, 0.05))) is None:
+            killed.append(what)
         _assert_nothing_half_visible(out)
-        if trial == 3:  # the rerun itself is killed too, then rerun again
-            _run_killed(_ingest_args(inputs, out), 0.6 * wall_s)
+        if trial == 1:  # the rerun is killed too, half-way through a sequence again
+            _run_killed(_ingest_args(inputs, out), _ingest_moments(out)[1][1], 0.01)
             _assert_nothing_half_visible(out)
         proc = _run(_ingest_args(inputs, out))
         assert proc.returncode == 0, proc.stderr
         assert hl.invoke(["validate", str(out)], expect=(0,))
         _assert_same(_arrays(out), want)
-    assert killed >= 2, "the kills all came too late to interrupt anything"
+    assert len(killed) >= 3, f"only {killed} were interrupted; the others finished first"
+
+
+def _labels_moments(out: Path) -> list[tuple[str, Callable[[], bool]]]:
+    """Moments of ``rdbev labels`` to kill it at (labels of a sequence are written to a
+    temporary group first, then renamed to ``labels/<res>``)."""
+    seqs = out / "sequences"
+    return [
+        ("labels half written", lambda: bool(_names(seqs, "*/labels/.tmp-*"))),
+        ("one sequence labelled", lambda: bool(_names(seqs, "*/labels/0.5"))),
+        ("two sequences labelled", lambda: len(_names(seqs, "*/labels/0.5")) >= 2),
+    ]
 
 
 @pytest.mark.slow
@@ -143,23 +186,26 @@ def test_sigkilled_labels_are_finished_by_a_rerun(reference, tmp_path) -> None:
     ref, _ = reference
     labelled = tmp_path / "labelled.zarr"
     shutil.copytree(ref, labelled)
-    start = time.perf_counter()
     proc = _run(["labels", str(labelled), "--res", "0.5"])
     assert proc.returncode == 0, proc.stderr
-    wall_s = time.perf_counter() - start
     want = _arrays(labelled, labels=True)
-    killed = 0
-    for trial, fraction in enumerate((0.45, 0.7, 0.9)):
+    rng = np.random.default_rng(8)
+    killed = []
+    for trial in range(3):
         out = tmp_path / f"trial{trial}.zarr"
         shutil.copytree(ref, out)
-        if _run_killed(["labels", str(out), "--res", "0.5"], fraction * wall_s) is None:
-            killed += 1
+        what, when = _labels_moments(out)[trial]
+        if (
+            _run_killed(["labels", str(out), "--res", "0.5"], when, float(rng.uniform(0, 0.05)))
+            is None
+        ):
+            killed.append(what)
         assert open_dataset(out).sequences()  # the dataset stays readable throughout
         proc = _run(["labels", str(out), "--res", "0.5"])
         assert proc.returncode == 0, proc.stderr
         assert hl.invoke(["validate", str(out)], expect=(0,))
         _assert_same(_arrays(out, labels=True), want)
-    assert killed >= 1
+    assert len(killed) >= 2, f"only {killed} were interrupted; the others finished first"
 
 
 # -- a full disk ---------------------------------------------------------------------------------
