@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from rdbev_data.model import AMP_MODES, CHIRP_MODES, PRESETS, RD_ABLATIONS
+from rdbev_data.model import AMP_MODES, CHIRP_MODES, INPUT_NORMS, PRESETS, RD_ABLATIONS
 
 from .._common import echo_json, reports_errors
 
@@ -19,6 +19,12 @@ from .._common import echo_json, reports_errors
     "--rd-ablation",
     type=click.Choice(RD_ABLATIONS),
     help="Collapse the Doppler or range axis of the input (default none).",
+)
+@click.option(
+    "--input-norm",
+    type=click.Choice(INPUT_NORMS),
+    help="Input amplitude normalisation: rms (default, the paper: per RD cell over the "
+    "antennas) or frame (per frame and chirp, keeps cell strengths).",
 )
 @click.option("--preset", type=click.Choice(list(PRESETS)), help="Model size (default: default).")
 @click.option("--epochs", type=click.IntRange(min=1), help="Epochs (default 50).")
@@ -66,6 +72,7 @@ def command(
     res: float | None,
     chirps: str | None,
     rd_ablation: str | None,
+    input_norm: str | None,
     preset: str | None,
     epochs: int | None,
     batch_size: int | None,
@@ -102,6 +109,7 @@ def command(
         preset=preset,
         chirps=chirps,
         rd_ablation=rd_ablation,
+        input_norm=input_norm,
         epochs=epochs,
         batch_size=batch_size,
         lr=lr,

@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from ._config import (
         AMP_MODES,
         CHIRP_MODES,
+        INPUT_NORMS,
         PRESETS,
         RD_ABLATIONS,
         ModelConfig,
@@ -56,6 +57,7 @@ __all__ = [
     "AMP_MODES",
     "CHECKPOINT_NAME",
     "CHIRP_MODES",
+    "INPUT_NORMS",
     "NORM_EPS",
     "PRESETS",
     "RD_ABLATIONS",
@@ -98,6 +100,7 @@ _LOCATIONS: dict[str, tuple[str, bool]] = {
         for n in (
             "AMP_MODES",
             "CHIRP_MODES",
+            "INPUT_NORMS",
             "PRESETS",
             "RD_ABLATIONS",
             "ModelConfig",

@@ -18,6 +18,7 @@ from ..errors import ModelError
 __all__ = [
     "AMP_MODES",
     "CHIRP_MODES",
+    "INPUT_NORMS",
     "PRESETS",
     "RD_ABLATIONS",
     "ModelConfig",
@@ -28,6 +29,7 @@ __all__ = [
 
 CHIRP_MODES = ("A", "B", "AB")
 RD_ABLATIONS = ("none", "doppler", "range")
+INPUT_NORMS = ("rms", "frame")
 AMP_MODES = ("auto", "none", "bf16", "fp16")
 
 # Channel widths per preset.  "default" gives about 3.2M trainable parameters (the
@@ -71,13 +73,18 @@ class ModelConfig:
     ``chirps``: "A" (first stored chirp only), "B" (second only) or "AB" (both); the
     absent chirp is zeroed, the architecture is unchanged.  ``rd_ablation``: "none",
     "doppler" (mean over Doppler broadcast back) or "range" (mean over range broadcast
-    back).  ``n_chirps, n_rx, n_range, n_doppler`` give the stored cube shape the model
+    back).  ``input_norm``: "rms" (the paper: each RD cell divided by its RMS amplitude
+    across receive antennas, which keeps phases and relative amplitudes across antennas
+    but removes the cell's strength) or "frame" (each chirp of a frame divided by its RMS
+    over all cells and antennas, which keeps the relative strength of cells as well).
+    ``n_chirps, n_rx, n_range, n_doppler`` give the stored cube shape the model
     reads; ``grid`` the BEV grid it writes (``grid.shape`` = output (H, W)).
     """
 
     preset: str = "default"
     chirps: str = "AB"
     rd_ablation: str = "none"
+    input_norm: str = "rms"
     n_chirps: int = 2
     n_rx: int = 8
     n_range: int = 200
@@ -95,6 +102,7 @@ class ModelConfig:
         _choice("preset", self.preset, tuple(PRESETS) + ("custom",))
         _choice("chirps", self.chirps, CHIRP_MODES)
         _choice("rd_ablation", self.rd_ablation, RD_ABLATIONS)
+        _choice("input_norm", self.input_norm, INPUT_NORMS)
         if self.n_chirps != 2:
             raise ModelError(
                 f"n_chirps = {self.n_chirps!r}: the model reads the two chirps of the A/B "
@@ -165,6 +173,7 @@ def model_config(
     res_m: float = 0.5,
     chirps: str = "AB",
     rd_ablation: str = "none",
+    input_norm: str = "rms",
     n_rx: int = 8,
     n_range: int = 200,
     n_doppler: int = 128,
@@ -175,6 +184,7 @@ def model_config(
         preset=preset,
         chirps=chirps,
         rd_ablation=rd_ablation,
+        input_norm=input_norm,
         n_rx=n_rx,
         n_range=n_range,
         n_doppler=n_doppler,

@@ -4,7 +4,8 @@ Convolutions only: no angle FFT, no geometric projection.  Per frame the input i
 tensor (2 chirps, 2 n_rx, R, D), channels ``[re rx0..rx7, im rx0..rx7]`` per chirp.
 
 1. input ablations (:func:`~._ablation.apply_input_ablation`);
-2. per RD cell and chirp: ``x / (sqrt(mean_rx(re^2 + im^2)) + eps)``;
+2. per RD cell and chirp: ``x / (sqrt(mean_rx(re^2 + im^2)) + eps)`` (the paper;
+   ``input_norm="frame"`` divides by the RMS over the whole chirp instead);
 3. a 1x1 Rx->K mixing conv, the same weights for both chirps;
 4. a per-chirp feature extractor (two 3x3 convs), shared by both chirps;
 5. concatenation of the two chirps + 1x1 fusion conv;
@@ -40,14 +41,20 @@ NORM_EPS = 1e-6
 _PRIOR_P = 0.01
 
 
-def normalize_rd(x: torch.Tensor, n_rx: int, eps: float = NORM_EPS) -> torch.Tensor:
-    """Divide each RD cell of each chirp by the RMS amplitude across receive antennas.
+def normalize_rd(
+    x: torch.Tensor, n_rx: int, eps: float = NORM_EPS, mode: str = "rms"
+) -> torch.Tensor:
+    """Normalise the input amplitude.
 
-    ``x``: (B, chirp, 2 n_rx, R, D) with channels ``[re 0..n_rx-1, im 0..n_rx-1]``;
-    returns ``x / (sqrt(mean_rx(re^2 + im^2)) + eps)`` (an all-zero cell stays zero).
+    ``x``: (B, chirp, 2 n_rx, R, D) with channels ``[re 0..n_rx-1, im 0..n_rx-1]``.
+    ``mode="rms"`` (the paper): ``x / (sqrt(mean_rx(re^2 + im^2)) + eps)`` per RD cell and
+    chirp (an all-zero cell stays zero).  ``mode="frame"``: the same with the mean taken
+    over the antennas and every RD cell of the chirp, one divisor per (frame, chirp).
     """
     re, im = x[:, :, :n_rx], x[:, :, n_rx:]
-    rms = (re * re + im * im).mean(dim=2, keepdim=True).sqrt()
+    power = re * re + im * im
+    dims = (2,) if mode == "rms" else (2, 3, 4)
+    rms = power.mean(dim=dims, keepdim=True).sqrt()
     return x / (rms + eps)
 
 
@@ -130,7 +137,7 @@ class RdBevNet(nn.Module):
         c = self.config
         batch = x.shape[0]
         x = apply_input_ablation(x, c.chirps, c.rd_ablation)
-        x = normalize_rd(x, c.n_rx)
+        x = normalize_rd(x, c.n_rx, mode=c.input_norm)
         r, d = x.shape[-2:]
         per_chirp = x.reshape(batch * 2, 2 * c.n_rx, r, d)
         feats = self.extractor(self.mix(per_chirp))

@@ -140,7 +140,13 @@ def _resolve_settings(
 ) -> tuple[dict[str, Any], TrainConfig]:
     """Model settings and train config: defaults + given (fresh run) or the checkpoint's,
     which given values must match (resume)."""
-    model_defaults = {"res_m": 0.5, "preset": "default", "chirps": "AB", "rd_ablation": "none"}
+    model_defaults = {
+        "res_m": 0.5,
+        "preset": "default",
+        "chirps": "AB",
+        "rd_ablation": "none",
+        "input_norm": "rms",
+    }
     if resume_from is None:
         settings = {k: (v if v is not None else model_defaults[k]) for k, v in given_model.items()}
         base = base_train or TrainConfig()
@@ -173,6 +179,7 @@ def train(
     preset: str | None = None,
     chirps: str | None = None,
     rd_ablation: str | None = None,
+    input_norm: str | None = None,
     epochs: int | None = None,
     batch_size: int | None = None,
     lr: float | None = None,
@@ -188,7 +195,7 @@ def train(
     """Train the model on the "train" split of ``dataset`` (labels at ``res_m``) into ``run_dir``.
 
     Unset options take the paper's defaults (0.5 m, preset "default", chirps "AB", no RD
-    ablation, :class:`TrainConfig`), or with ``resume=True`` the run's own settings,
+    ablation, per-cell "rms" input normalisation, :class:`TrainConfig`), or with ``resume=True`` the run's own settings,
     which any option given must then match.  ``config`` is a base :class:`TrainConfig`
     that ``epochs``, ``batch_size``, ``lr``, ``seed`` and ``amp`` override.
     Validation uses the "val" split when it has frames (else val_ap is None).
@@ -208,6 +215,7 @@ def train(
                 "preset": mc.preset,
                 "chirps": mc.chirps,
                 "rd_ablation": mc.rd_ablation,
+                "input_norm": mc.input_norm,
             },
             "train": ckpt.train_config,
         }
@@ -215,7 +223,13 @@ def train(
         raise ModelError(
             f"{ckpt_file} already exists; pass --resume to continue that run or choose another -o"
         )
-    given_model = {"res_m": res_m, "preset": preset, "chirps": chirps, "rd_ablation": rd_ablation}
+    given_model = {
+        "res_m": res_m,
+        "preset": preset,
+        "chirps": chirps,
+        "rd_ablation": rd_ablation,
+        "input_norm": input_norm,
+    }
     given_train = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "seed": seed, "amp": amp}
     settings, tcfg = _resolve_settings(resume_from, given_model, given_train, config)
     dev = resolve_device(device)
@@ -239,6 +253,7 @@ def train(
         res_m=settings["res_m"],
         chirps=settings["chirps"],
         rd_ablation=settings["rd_ablation"],
+        input_norm=settings["input_norm"],
         n_rx=radar.n_rx,
         n_range=radar.n_range,
         n_doppler=radar.n_doppler,

@@ -78,6 +78,21 @@ def test_normalize_rd_divides_by_rms_over_rx() -> None:
     assert torch.allclose(normalize_rd(x * 1000, 8), y, atol=1e-5)
 
 
+def test_normalize_rd_frame_mode_keeps_cell_strengths() -> None:
+    g = torch.Generator().manual_seed(2)
+    x = torch.randn(2, 2, 16, 6, 5, generator=g)
+    x[:, 1] *= 50.0
+    y = normalize_rd(x, 8, mode="frame")
+    for b in range(2):
+        for c in range(2):
+            ratio = y[b, c] / x[b, c]  # one divisor per (frame, chirp)
+            assert torch.allclose(ratio, ratio.flatten()[0].expand_as(ratio), rtol=1e-5)
+            power = (y[b, c, :8] ** 2 + y[b, c, 8:] ** 2).mean()
+            assert power.item() == pytest.approx(1.0, rel=1e-4)
+    assert torch.allclose(normalize_rd(x * 30, 8, mode="frame"), y, atol=1e-5)
+    assert torch.count_nonzero(normalize_rd(torch.zeros(1, 2, 16, 3, 3), 8, mode="frame")) == 0
+
+
 def _rand_input() -> torch.Tensor:
     torch.manual_seed(1)
     return torch.randn(2, 2, 16, 6, 5)
@@ -139,6 +154,7 @@ def test_model_ignores_the_absent_chirp(chirps: str, absent: int) -> None:
     [
         ({"chirps": "C"}, "chirps = 'C'"),
         ({"rd_ablation": "angle"}, "rd_ablation = 'angle'"),
+        ({"input_norm": "max"}, "input_norm = 'max'"),
         ({"preset": "huge"}, "preset = 'huge'"),
         ({"n_chirps": 3}, "two chirps"),
         ({"n_rx": 0}, "n_rx = 0"),
@@ -163,7 +179,7 @@ def test_bad_ablation_arguments() -> None:
 
 
 def test_model_config_dict_round_trip() -> None:
-    cfg = model_config("tiny", res_m=0.35, chirps="B", rd_ablation="range")
+    cfg = model_config("tiny", res_m=0.35, chirps="B", rd_ablation="range", input_norm="frame")
     assert ModelConfig.from_dict(cfg.to_dict()) == cfg
     assert cfg.to_dict()["grid"]["res_m"] == 0.35
     with pytest.raises(ModelError, match="unknown key"):

@@ -112,12 +112,21 @@ def straight_ckpt_id(run: Path) -> str:
 
 
 def test_checkpoint_contents_load_weights_only(dataset: Path, tmp_path: Path) -> None:
-    train(dataset, tmp_path / "run", epochs=1, chirps="B", rd_ablation="doppler", **FAST)
+    train(
+        dataset,
+        tmp_path / "run",
+        epochs=1,
+        chirps="B",
+        rd_ablation="doppler",
+        input_norm="frame",
+        **FAST,
+    )
     raw = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert raw["format"] == "rdbev-checkpoint" and raw["version"] == 1
     assert raw["res"] == "0.5" and raw["epoch"] == 1
     assert raw["dataset"]["dataset_id"] == RdBevFrames(dataset, "train", 0.5).dataset_id
     assert raw["model_config"]["chirps"] == "B" and raw["model_config"]["rd_ablation"] == "doppler"
+    assert raw["model_config"]["input_norm"] == "frame"
     assert raw["model_config"]["n_range"] == 32 and raw["train_config"]["lr"] == 3e-3
     assert {"optimizer_state", "scheduler_state", "scaler_state", "history"} <= set(raw)
     ckpt = load_checkpoint(tmp_path / "run")
