@@ -9,6 +9,15 @@ is a failure.  Prints, per target, inputs tried, distinct failures (type and pla
 with a count and the first message) and inputs per second.
 
     python benchmarks/bench_fuzz.py [--inputs 100000] [--targets sms,pointcloud2] [--seed 0]
+
+Optionally, coverage-guided with atheris (libFuzzer) on one byte target, seeded with the
+same valid inputs; atheris is not a project dependency, so run it from a separate venv
+that also sees the project's (``/tmp/atheris-venv`` here: ``python -m venv``, ``pip install
+atheris``, and a ``.pth`` line ``import site; site.addsitedir("<project venv>/site-packages")``)::
+
+    /tmp/atheris-venv/bin/python benchmarks/bench_fuzz.py --atheris pointcloud2 -- -runs=100000
+
+libFuzzer prints its own statistics and stops at the first failure (saving the input).
 """
 
 from __future__ import annotations
@@ -62,7 +71,50 @@ def _run_child(target: str, inputs: int, seed: int) -> dict:
     return {"target": target, "inputs": inputs, "failures": failures}
 
 
+_ATHERIS_TARGETS = (
+    "pointcloud2",
+    "radar_cube",
+    "rig_text",
+    "file_pcap",
+    "file_pcapng",
+    "file_mcap",
+)
+
+
+def run_atheris(target: str, libfuzzer_args: list[str]) -> None:
+    """Coverage-guided fuzzing of one byte target with atheris (does not return)."""
+    import atheris  # not a dependency: see the module docstring
+
+    tmp = Path(tempfile.mkdtemp(prefix="rdbev-atheris-"))
+    corpus = tmp / "corpus"
+    corpus.mkdir()
+    if target.startswith("file_"):
+        fmt = target[len("file_") :]
+        seeds = [ft.log_file_seeds(tmp / "seeds")[fmt]]
+        run = lambda data: ft.run_log_file(data, fmt, tmp)  # noqa: E731
+    elif target == "rig_text":
+        seeds = [ft.rig_text_seed()]
+        run = lambda data: ft.run_rig_text(data, tmp)  # noqa: E731
+    else:
+        seeds = ft.pointcloud2_seeds() if target == "pointcloud2" else ft.radar_cube_seeds()
+        run = ft.run_pointcloud2 if target == "pointcloud2" else ft.run_radar_cube
+    for k, seed in enumerate(seeds):
+        (corpus / f"seed{k}").write_bytes(seed)
+    atheris.instrument_all()
+    argv = [sys.argv[0], str(corpus), f"-artifact_prefix={tmp}/", *libfuzzer_args]
+    print(f"atheris on {target}: corpus {corpus}, failures saved under {tmp}", flush=True)
+    atheris.Setup(argv, run)
+    atheris.Fuzz()
+
+
 def main() -> int:
+    if "--atheris" in sys.argv:
+        at = sys.argv.index("--atheris")
+        target = sys.argv[at + 1]
+        if target not in _ATHERIS_TARGETS:
+            raise SystemExit(f"--atheris takes one of {_ATHERIS_TARGETS}, got {target!r}")
+        rest = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else []
+        run_atheris(target, rest)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--inputs", type=int, default=100_000, help="inputs per target")
     parser.add_argument("--targets", default="", help="comma-separated (default: all)")
