@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from rdbev_data.config import SplitConfig, SyncConfig
-from rdbev_data.errors import DatasetError
+from rdbev_data.errors import DatasetError, LabelError
 from rdbev_data.store import DatasetWriter, open_dataset, validate_dataset, write_labels
 
 REPO = Path(__file__).resolve().parents[2]
@@ -93,6 +93,14 @@ def test_readers_and_writers_refuse_escaping_ids(dataset, tmp_path, bad_id) -> N
     with pytest.raises(DatasetError, match="invalid sequence id"):
         writer.sequence_writer(bad_id, source="x")
     assert not (tmp_path / "escape").exists() and not (tmp_path.parent / "escape").exists()
+
+
+@pytest.mark.parametrize("key", ["../../x", "/tmp/x", "0.5/../../x", ".tmp-0.5", "1e-1", "nan"])
+def test_label_keys_leaving_the_sequence_are_refused(dataset, key) -> None:
+    with pytest.raises(LabelError, match="invalid label"):
+        write_labels(dataset, SEQ, key, [], {}, overwrite=False)
+    with pytest.raises(LabelError, match="invalid label resolution"):
+        open_dataset(dataset).sequence(SEQ).labels(key if key != "1e-1" else "../0.1")
 
 
 def test_index_naming_an_escaping_sequence_is_a_problem(dataset, tmp_path) -> None:
