@@ -30,17 +30,25 @@ Log = Callable[[str], None]
 @dataclass(frozen=True)
 class DemoOptions:
     """What the demo simulates and trains.  ``full`` uses the default (3.2M) model on a
-    GPU when one is present; otherwise the tiny preset trains on the CPU."""
+    GPU when one is present; otherwise the tiny preset trains on the CPU.
+
+    ``input_norm`` "frame" (one scale per frame and chirp) rather than the paper's
+    per-RD-cell RMS normalisation: the per-cell form divides out every cell's strength,
+    so only inter-antenna phase is left to tell a target from noise, and the tiny model
+    did not learn that within a few CPU minutes (val AP stayed near the random prior in
+    our runs); with "frame" it reached the range-energy baseline's AP in that budget.
+    ``rdbev train --input-norm rms`` is the paper's setting and the model's default."""
 
     sequences: int = 4
     seconds: float = 8.0
     seed: int = 0
     res_m: float = 0.5
-    epochs: int = 8
+    epochs: int = 6
     preset: str = "tiny"
     device: str = "cpu"
     batch_size: int = 4
-    lr: float = 2e-3
+    lr: float = 1e-3
+    input_norm: str = "frame"
     full: bool = False
 
 
@@ -170,6 +178,7 @@ def run_demo(
             batch_size=options.batch_size,
             lr=options.lr,
             seed=options.seed,
+            input_norm=options.input_norm,
             device="auto" if options.full else options.device,
             resume=(run_dir / "checkpoint.pt").is_file(),
             progress=False,
