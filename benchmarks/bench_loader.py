@@ -35,7 +35,8 @@ from rdbev_data.config import GridSpec, SplitConfig, SyncConfig, default_rig
 from rdbev_data.model import RdBevFrames, batch_loader, cube_to_input
 from rdbev_data.store import DatasetWriter, consolidate, open_dataset, write_labels
 
-SOURCE = {"path": "bench.mcap", "format": "mcap", "size_bytes": 0, "sha256": "0" * 64}
+SOURCE_PATH = "bench.mcap"
+SOURCE = {"path": SOURCE_PATH, "format": "mcap", "size_bytes": 0, "sha256": "0" * 64}
 
 
 def build(root: Path, n_frames: int) -> tuple[Path, Path]:
@@ -57,7 +58,7 @@ def build(root: Path, n_frames: int) -> tuple[Path, Path]:
     half = n_frames // 2
     seqs = {"seq-0": range(0, half), "seq-1": range(half, n_frames)}
     for seq_id, frames in seqs.items():
-        with writer.sequence_writer(seq_id, SOURCE["path"], expected_frames=len(frames)) as seq:
+        with writer.sequence_writer(seq_id, SOURCE_PATH, expected_frames=len(frames)) as seq:
             for j, i in enumerate(frames):
                 t = 10**9 + j * 10**8
                 seq.append(cubes[i], t, j, j, np.zeros((1, 4), np.float32), t)
