@@ -81,6 +81,23 @@ _ATHERIS_TARGETS = (
 )
 
 
+def _instrument_python(atheris: object) -> None:
+    """Coverage instrumentation of the project's plain Python functions and methods.
+
+    Not ``atheris.instrument_all()``: it rewrites the bytecode of numba kernels too,
+    which numba then fails to compile (TypingError)."""
+    import inspect
+    import types
+
+    for name, module in list(sys.modules.items()):
+        if not name.startswith("rdbev_data") or module is None:
+            continue
+        for owner in [module, *(v for v in vars(module).values() if inspect.isclass(v))]:
+            for attr, value in list(vars(owner).items()):
+                if isinstance(value, types.FunctionType) and value.__module__ == name:
+                    setattr(owner, attr, atheris.instrument_func(value))  # type: ignore[attr-defined]
+
+
 def run_atheris(target: str, libfuzzer_args: list[str]) -> None:
     """Coverage-guided fuzzing of one byte target with atheris (does not return)."""
     import atheris  # not a dependency: see the module docstring
@@ -100,7 +117,7 @@ def run_atheris(target: str, libfuzzer_args: list[str]) -> None:
         run = ft.run_pointcloud2 if target == "pointcloud2" else ft.run_radar_cube
     for k, seed in enumerate(seeds):
         (corpus / f"seed{k}").write_bytes(seed)
-    atheris.instrument_all()
+    _instrument_python(atheris)
     argv = [sys.argv[0], str(corpus), f"-artifact_prefix={tmp}/", *libfuzzer_args]
     print(f"atheris on {target}: corpus {corpus}, failures saved under {tmp}", flush=True)
     atheris.Setup(argv, run)
