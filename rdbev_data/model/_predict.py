@@ -73,9 +73,12 @@ def predict(
             f"{ckpt.path}: weights do not fit the stored model config ({first})"
         ) from None
     model.to(dev).eval()
+    sha = file_sha256(ckpt.path)
     producer = {
         "kind": "model",
-        "checkpoint_sha256": file_sha256(ckpt.path),
+        # The table row: the paper's "Ours", with the preset, input and checkpoint.
+        "name": f"RD-BEV {mcfg.preset} {mcfg.chirps}/{mcfg.rd_ablation} ({sha[:8]})",
+        "checkpoint_sha256": sha,
         "config": {
             "model": mcfg.to_dict(),
             "train": ckpt.train_config.to_dict(),
