@@ -211,8 +211,8 @@ def run_demo(
     stores = [preds_dir / "random-prior.zarr", preds_dir / "range-energy.zarr", model_preds]
     evals = [evaluate(dataset, store, options.res_m, "val") for store in stores]
     result.results = [e.to_dict() for e in evals]
-    result.main_table = main_table(evals, fmt="markdown")
-    result.band_table = band_table(evals[-1], fmt="markdown")
+    result.main_table = main_table(evals, fmt="markdown", digits=3)
+    result.band_table = band_table(evals[-1], fmt="markdown", digits=3)
     aps = [e.ap if e.ap is not None else float("nan") for e in evals]
     result.model_beats_baselines = bool(aps[2] > aps[0] and aps[2] > aps[1])
     figures.mkdir(exist_ok=True)
