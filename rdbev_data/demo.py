@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from .config import load_rig
-from .errors import DatasetError, EvalError, RdbevError
+from .errors import DatasetError, RdbevError
 
 __all__ = ["DemoOptions", "DemoResult", "run_demo"]
 
@@ -231,8 +231,7 @@ def run_demo(
 
 
 def _qualitative(dataset: Path, preds: Path, res_m: float, figures: Path) -> list[str]:
-    """One qualitative figure of a val frame (needs the viz extra; skipped with a note
-    if matplotlib is missing, which the caller reports)."""
+    """One qualitative figure of a val frame (needs the viz extra)."""
     from .store import open_dataset
     from .viz import FrameRef, draw_frame
 
@@ -242,10 +241,5 @@ def _qualitative(dataset: Path, preds: Path, res_m: float, figures: Path) -> lis
         raise DatasetError(f"{dataset}: no val sequence to draw")
     seq = val[0]
     path = figures / "qualitative.png"
-    try:
-        draw_frame(
-            ds, FrameRef(seq.id, seq.n_frames // 2), path, res=res_m, preds=preds, baseline=True
-        )
-    except EvalError:
-        raise
+    draw_frame(ds, FrameRef(seq.id, seq.n_frames // 2), path, res=res_m, preds=preds, baseline=True)
     return [str(path)]

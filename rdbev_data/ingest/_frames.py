@@ -8,7 +8,7 @@ pass 2 (write) agree on which frame is which.
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -125,7 +125,6 @@ def scan_times(
     time_source: str,
     keep_incomplete: bool,
     payload_field: str = "payload",
-    on_frame: Callable[[], None] | None = None,
 ) -> TimeScan:
     """Pass 1: every frame's time, without keeping cubes or points."""
     radar_times: list[int] = []
@@ -143,8 +142,6 @@ def scan_times(
             complete += 1
         else:
             incomplete += 1
-        if on_frame is not None:
-            on_frame()
     lidar_times: list[int] = []
     for msg in recording.messages([selection.lidar.name]):
         lidar_times.append(header_stamp_ns(msg.payload) if time_source == "header" else msg.time_ns)
