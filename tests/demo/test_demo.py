@@ -1,0 +1,38 @@
+"""`rdbev demo` end to end on a very small simulation, and its reuse of finished steps."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from rdbev_cli.main import cli
+
+pytest.importorskip("torch")
+pytest.importorskip("matplotlib")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_demo_runs_and_reuses(tmp_path) -> None:
+    out = tmp_path / "demo"
+    args = ["demo", str(out), "--sequences", "2", "--seconds", "1.5", "--epochs", "1"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    assert "| Random prior |" in result.output and "Range-energy projection" in result.output
+    assert ("above both baselines" in result.output) or ("NOT above both" in result.output)
+    results = json.loads((out / "results.json").read_text())
+    assert [r["method"].split(" ")[0] for r in results["results"]] == [
+        "Random",
+        "Range-energy",
+        "RD-BEV",
+    ]
+    assert all(results["steps"][s] == "done" for s in ("simulate", "ingest", "labels", "train"))
+    for fig in results["figures"]:
+        assert Path(fig).is_file(), fig
+    assert (out / "figures" / "qualitative.png").stat().st_size > 10_000
+    again = CliRunner().invoke(cli, args)
+    assert again.exit_code == 0, again.output
+    steps = json.loads((out / "results.json").read_text())["steps"]
+    assert set(steps.values()) == {"reused"}
