@@ -31,17 +31,13 @@ def _stream_dict(stream: StreamInfo) -> dict[str, Any]:
 
 
 def _sms_report(reader: Any, streams: list[StreamInfo]) -> list[dict[str, Any]]:
-    """Per UDP port SMS statistics from a full pass of the cube assembler."""
-    from ..radar import CubeAssembler
+    """Per UDP port SMS statistics, counted without copying or decoding any cube."""
+    from ..radar import scan_headers
 
     names = [s.name for s in streams if s.kind == StreamKind.RADAR_DATAGRAMS]
     if not names:
         return []
-    assembler = CubeAssembler(keep_incomplete=False)
-    for batch in reader.datagram_batches(names):
-        assembler.feed(batch)
-    assembler.flush()
-    return sms_ports(assembler.stats.to_dict())
+    return sms_ports(scan_headers(reader.datagram_batches(names)).to_dict())
 
 
 def sms_ports(stats: dict[str, Any]) -> list[dict[str, Any]]:
