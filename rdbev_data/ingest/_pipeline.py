@@ -292,25 +292,16 @@ def ingest_recording(
     seq_ids = [f"{stem}-{m:03d}" for m in range(len(slices))]
     start_ns = int(min(scan.radar_time_ns.min(), scan.lidar_time_ns.min()))
     end_ns = int(max(scan.radar_time_ns.max(), scan.lidar_time_ns.max()))
+    periods_ns = {
+        "radar": (scan.radar_time_ns, int(1e9 / options.rig.radar.frame_rate_hz)),
+        "lidar": (scan.lidar_time_ns, int(1e9 / options.rig.lidar.frame_rate_hz)),
+    }
     gaps = {
-        "radar": [
+        sensor: [
             g.to_dict()
-            for g in gap_report(
-                np.sort(scan.radar_time_ns),
-                int(1e9 / options.rig.radar.frame_rate_hz),
-                start_ns=start_ns,
-                end_ns=end_ns,
-            )
-        ],
-        "lidar": [
-            g.to_dict()
-            for g in gap_report(
-                np.sort(scan.lidar_time_ns),
-                int(1e9 / options.rig.lidar.frame_rate_hz),
-                start_ns=start_ns,
-                end_ns=end_ns,
-            )
-        ],
+            for g in gap_report(np.sort(times), period, start_ns=start_ns, end_ns=end_ns)
+        ]
+        for sensor, (times, period) in periods_ns.items()
     }
     counts = DecodeCounts()
     frames_iter = _paired_frames(rec, selection, pairs, options, counts)
