@@ -7,9 +7,11 @@ made in one process must not be used in another.
 
 Remote datasets are opened from their consolidated metadata, so opening costs two
 small requests (a range probe and the root ``zarr.json``) plus one for
-``index.parquet``.  Shards are read with HTTP range requests; a server that ignores
-ranges (``python -m http.server`` does) is detected by the probe and served by
-fetching whole shard files, keeping the last two in memory.
+``index.parquet`` (on S3, s3fs adds a HEAD before each whole-object read: five).
+Shards are read with HTTP range requests; a server that ignores ranges
+(``python -m http.server`` does) is detected by the probe and served by fetching
+whole shard files, keeping the last two in memory.  Remote datasets are read-only:
+write locally, then upload the folder.
 """
 
 from __future__ import annotations
@@ -183,7 +185,17 @@ class StoreHandle:
             ) from None
         except ValueError as exc:
             raise DatasetError(f"cannot read {self.location!r}: {exc}") from None
+        except TypeError as exc:
+            raise self._options_error(exc) from None
         return fs, str(path).rstrip("/")
+
+    def _options_error(self, exc: TypeError) -> DatasetError:
+        # fsspec back-ends pass unknown storage options on as keywords; s3fs only when it
+        # first connects.
+        return DatasetError(
+            f"cannot read {self.location!r}: {exc}; check the storage options "
+            f"{sorted(self.storage_options)!r}"
+        )
 
     def _open_remote(self) -> Any:
         fs, path = self._fsspec()
@@ -193,8 +205,21 @@ class StoreHandle:
             raise DatasetNotFoundError(
                 f"no dataset at {self.location!r} (no zarr.json there): check the URL"
             ) from None
+        except PermissionError as exc:
+            raise DatasetError(
+                f"cannot read {self.location!r}: access denied ({exc}); check the credentials "
+                "(e.g. --storage-option key=... --storage-option secret=...)"
+            ) from None
         except OSError as exc:
             raise DatasetError(f"cannot read {self.location!r}: {exc}") from None
+        except TypeError as exc:
+            raise self._options_error(exc) from None
+        except _client_errors() as exc:
+            raise DatasetError(
+                f"cannot read {self.location!r}: {exc}; pass credentials as storage options "
+                "(key=..., secret=...), anon=true for a public bucket, or endpoint_url=... "
+                "for an S3-compatible server"
+            ) from None
         try:
             store = FsspecStore.from_url(
                 self.location, storage_options=self.storage_options or None, read_only=True
@@ -211,6 +236,15 @@ class StoreHandle:
             )
             return WholeObjectStore(store)
         return store
+
+
+def _client_errors() -> tuple[type[Exception], ...]:
+    """Back-end errors that are not OSErrors: botocore's (no credentials, no endpoint)."""
+    try:
+        from botocore.exceptions import BotoCoreError
+    except ImportError:
+        return ()
+    return (BotoCoreError,)
 
 
 class WholeObjectStore(WrapperStore[Any]):

@@ -51,8 +51,8 @@ def test_records_of_a_good_dataset_pass_and_broken_ones_fail(good_dataset: Path)
 @pytest.mark.parametrize(
     ("url", "message"),
     [
-        ("s3://bucket/d.zarr", "install the fsspec back-end for this protocol"),
-        ("gs://bucket/d.zarr", "gcsfs"),
+        # s3fs is a test dependency: S3 errors are in test_store_s3.py.
+        ("gs://bucket/d.zarr", "install the fsspec back-end for this protocol.*gcsfs"),
         ("foo://host/d.zarr", "Protocol not known: foo"),
     ],
 )
