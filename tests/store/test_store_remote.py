@@ -2,79 +2,36 @@
 
 from __future__ import annotations
 
+import json
 import shutil
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from http_servers import KINDS, Server
 from rdbev_cli.main import cli
 from store_helpers import flip_byte_in_chunk, frame
 
 from rdbev_data.errors import DatasetNotFoundError
+from rdbev_data.eval import run_baseline
 from rdbev_data.store import DatasetCorruptError, dataset_summary, open_dataset, validate_dataset
 
-HERE = Path(__file__).parent
-SERVERS = {
-    # python -m http.server ignores Range headers: the store falls back to whole files.
-    "http.server": [
-        sys.executable,
-        "-u",
-        "-m",
-        "http.server",
-        "--bind",
-        "127.0.0.1",
-        "0",
-        "--directory",
-    ],
-    "with-ranges": [sys.executable, "-u", str(HERE / "range_http_server.py")],
-}
 
-
-class Server:
-    def __init__(self, kind: str, directory: Path, log: Path) -> None:
-        self.log = log
-        self._log_file = log.open("w")
-        self.proc = subprocess.Popen(
-            [*SERVERS[kind], str(directory)],
-            stdout=subprocess.PIPE,
-            stderr=self._log_file,
-            text=True,
-        )
-        assert self.proc.stdout is not None
-        line = self.proc.stdout.readline()  # "Serving HTTP on 127.0.0.1 port N ..." / "port N"
-        words = line.split()
-        self.port = int(words[words.index("port") + 1])
-
-    def url(self, name: str) -> str:
-        return f"http://127.0.0.1:{self.port}/{name}"
-
-    def requests(self) -> int:
-        return sum('"GET ' in line for line in self.log.read_text().splitlines())
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-        self._log_file.close()
-
-
-@pytest.fixture(params=list(SERVERS))
+@pytest.fixture(params=KINDS)
 def served(
     request: pytest.FixtureRequest, good_dataset: Path, tmp_path: Path
 ) -> Iterator[tuple[Server, Path]]:
-    """(server, served folder) with good.zarr and a corrupt copy bad.zarr in it."""
+    """(server, served folder) with good.zarr, a corrupt copy bad.zarr and the
+    range-energy predictions preds.zarr for good.zarr in it."""
     folder = tmp_path / "www"
     folder.mkdir()
     shutil.copytree(good_dataset, folder / "good.zarr")
+    run_baseline(folder / "good.zarr", 5.0, "range-energy", folder / "preds.zarr", split="all")
     shutil.copytree(good_dataset, folder / "bad.zarr")
     flip_byte_in_chunk(folder / "bad.zarr/sequences/drive-0000/radar/cube/c/0/0/0/0/0/0", 5, 16)
-    server = Server(request.param, folder, tmp_path / "server.log")
+    server = Server(request.param, folder, tmp_path / "server")
     try:
         yield server, folder
     finally:
@@ -91,7 +48,7 @@ def test_remote_read_equals_local(served: tuple[Server, Path]) -> None:
     url = server.url("good.zarr")
     ds = open_dataset(url)
     ds.index()
-    assert server.requests() <= 4  # range probe, zarr.json (consolidated), index.parquet
+    assert server.requests() == 3  # range probe, zarr.json (consolidated), index.parquet
     local = open_dataset(folder / "good.zarr")
     assert without_location(dataset_summary(ds)) == without_location(dataset_summary(local))
     assert ds.index().equals(local.index())
@@ -129,3 +86,31 @@ def test_remote_cli_and_missing_url(served: tuple[Server, Path]) -> None:
         open_dataset(server.url("nothing.zarr"))
     result = runner.invoke(cli, ["info", server.url("nothing.zarr")])
     assert result.exit_code == 1 and "error: no dataset at" in result.output
+
+
+def eval_json(*args: str) -> dict:
+    result = CliRunner().invoke(
+        cli, ["eval", *args, "--res", "5.0", "--split", "all", "--json", "-"]
+    )
+    assert result.exit_code == 0, result.output
+    return json.loads(result.output)
+
+
+@pytest.mark.timeout(120)
+def test_remote_eval_equals_local(served: tuple[Server, Path]) -> None:
+    server, folder = served
+    local = eval_json(str(folder / "good.zarr"), str(folder / "preds.zarr"))
+    assert local["frames"] == 25
+    assert eval_json(server.url("good.zarr"), str(folder / "preds.zarr")) == local
+
+
+@pytest.mark.xfail(
+    reason="predictions stores are opened by plain zarr, not StoreHandle: no consolidated "
+    "metadata (listing sequences/ needs a directory index) and no fallback for servers "
+    "without ranges; over S3 they work (tests/store/test_store_s3.py)",
+)
+@pytest.mark.timeout(120)
+def test_remote_predictions_over_http(served: tuple[Server, Path]) -> None:
+    server, folder = served
+    local = eval_json(str(folder / "good.zarr"), str(folder / "preds.zarr"))
+    assert eval_json(server.url("good.zarr"), server.url("preds.zarr")) == local
