@@ -16,9 +16,19 @@ and ``complete`` (set when the writer closed cleanly) and ``toolkit_version``.
 
 ``prob`` is chunked one frame per chunk and sharded 64 frames per shard (one shard
 never spans two sequences), each chunk and shard index with a crc32c checksum.  A
-sequence is written under a temporary name (``sequences/.tmp-<id>-<pid>``) and renamed
-into place only when all its frames are in, so an interrupted run never leaves a
-sequence that looks complete; readers ignore names starting with ".".
+sequence is written under a temporary name (``sequences/.tmp-<id>-<token>``, one per
+attempt) and renamed into place only when all its frames are in, so an interrupted run
+never leaves a sequence that looks complete; readers ignore names starting with ".".
+
+Sequences can be written by independent tasks (:mod:`rdbev_data.parallel`): the
+coordinator's :class:`PredictionWriter` creates the store and the record and hands out
+one picklable :class:`SequenceTarget` per sequence; a task writes that whole group with
+:func:`write_sequence_group`; the coordinator counts it with
+:meth:`PredictionWriter.mark_written` and finishes the record on close.  A retried
+task writes a fresh temporary group and keeps a group an earlier attempt completed (a
+sequence is never written twice); temporary groups of failed attempts are removed when
+the writer closes, after every task has ended, so no attempt deletes another's files
+while it may still be writing.
 """
 
 from __future__ import annotations
@@ -26,13 +36,16 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import uuid
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import zarr
 from zarr.codecs import BytesCodec, Crc32cCodec, ShardingCodec, ZstdCodec
+from zarr.storage import LocalStore
 
 from .. import __version__
 from ..config import GridSpec, format_res
@@ -43,8 +56,10 @@ __all__ = [
     "PREDICTIONS_FORMAT_VERSION",
     "Predictions",
     "PredictionWriter",
+    "SequenceTarget",
     "method_name",
     "open_predictions",
+    "write_sequence_group",
 ]
 
 PREDICTIONS_FORMAT = "rdbev-predictions"
@@ -52,6 +67,7 @@ PREDICTIONS_FORMAT_VERSION = "1.0"
 _SUPPORTED_MAJOR = 1
 ATTR_KEY = "rdbev_predictions"
 SEQUENCES = "sequences"
+TEMP_PREFIX = ".tmp-"
 PROB = "prob"
 PROB_DIMS = ("frame", "x", "y")
 FRAMES_PER_SHARD = 64
@@ -67,8 +83,10 @@ class PredictionWriter:
     """Write a predictions store for ``dataset`` on ``grid``, one sequence at a time.
 
     Use as a context manager; :meth:`write_sequence` takes every frame of one sequence
-    (float (H, W) probabilities, in the dataset's frame order).  ``split`` is recorded as
-    given, or inferred from the sequences written.  An existing store at ``path`` is
+    (float (H, W) probabilities, in the dataset's frame order).  For tasks in other
+    processes, :meth:`target` gives what :func:`write_sequence_group` needs and
+    :meth:`mark_written` counts the group once the task is done.  ``split`` is recorded
+    as given, or inferred from the sequences written.  An existing store at ``path`` is
     replaced only with ``overwrite`` (and only if it is a predictions store).
     """
 
@@ -133,6 +151,38 @@ class PredictionWriter:
 
     def write_sequence(self, seq_id: str, probs: Iterable[np.ndarray]) -> int:
         """Write all frames of ``seq_id``; returns the number of frames written."""
+        n_frames = write_sequence_group(self.target(seq_id), probs)
+        self._written[seq_id] = self._infos[seq_id].split
+        return n_frames
+
+    def target(self, seq_id: str) -> SequenceTarget:
+        """What a task needs to write the group of ``seq_id`` (see :func:`write_sequence_group`)."""
+        info = self._unwritten(seq_id)
+        seq_dir = self.path / SEQUENCES / seq_id
+        if seq_dir.exists():
+            raise EvalError(f"{seq_dir}: exists already; write to a new predictions store")
+        return SequenceTarget(
+            str(self.path.absolute()),
+            seq_id,
+            int(info.n_frames),
+            str(info.split),
+            self.grid,
+            self.dtype,
+        )
+
+    def mark_written(self, seq_id: str) -> None:
+        """Count the group of ``seq_id`` that a task wrote with :func:`write_sequence_group`."""
+        info = self._unwritten(seq_id)
+        seq_dir = self.path / SEQUENCES / seq_id
+        if not _is_complete(seq_dir, int(info.n_frames)):
+            raise EvalError(
+                f"{seq_dir}: no complete group of {info.n_frames} frames; the task writing "
+                f"sequence {seq_id!r} did not finish"
+            )
+        self._written[seq_id] = info.split
+
+    def _unwritten(self, seq_id: str) -> Any:
+        """The dataset's info of ``seq_id``, which this open writer has not written yet."""
         if self._closed:
             raise EvalError(f"{self.path}: writer is closed")
         info = self._infos.get(seq_id)
@@ -142,68 +192,13 @@ class PredictionWriter:
             )
         if seq_id in self._written:
             raise EvalError(f"{self.path}: sequence {seq_id!r} was already written")
-        n_frames = int(info.n_frames)
-        seq_dir = self.path / SEQUENCES / seq_id
-        if seq_dir.exists():
-            raise EvalError(f"{seq_dir}: exists already; write to a new predictions store")
-        tmp_name = f".tmp-{seq_id}-{os.getpid()}"
-        tmp_dir = self.path / SEQUENCES / tmp_name
-        if tmp_dir.exists():
-            shutil.rmtree(tmp_dir)
-        try:
-            self._write_frames(tmp_name, seq_id, n_frames, info.split, probs)
-        except BaseException:
-            shutil.rmtree(tmp_dir, ignore_errors=True)
-            raise
-        os.replace(tmp_dir, seq_dir)
-        self._written[seq_id] = info.split
-        return n_frames
-
-    def _write_frames(
-        self, tmp_name: str, seq_id: str, n_frames: int, split: str, probs: Iterable[np.ndarray]
-    ) -> None:
-        shape = self.grid.shape
-        group = self._root[SEQUENCES].create_group(  # type: ignore[union-attr]
-            tmp_name, attributes={"n_frames": n_frames, "split": split, "complete": False}
-        )
-        array = group.create_array(
-            PROB,
-            shape=(n_frames, *shape),
-            dtype=self.dtype,
-            chunks=(FRAMES_PER_SHARD, *shape),
-            serializer=ShardingCodec(
-                chunk_shape=(1, *shape),
-                codecs=[BytesCodec(), ZstdCodec(level=3), Crc32cCodec()],
-                index_codecs=[BytesCodec(), Crc32cCodec()],
-            ),
-            compressors=None,
-            fill_value=0,
-            dimension_names=PROB_DIMS,
-        )
-        block = np.empty((FRAMES_PER_SHARD, *shape), dtype=self.dtype)
-        filled = 0
-        count = 0
-        for frame in probs:
-            if count >= n_frames:
-                raise EvalError(f"sequence {seq_id!r}: more than its {n_frames} frames were given")
-            block[filled] = _check_frame(frame, shape, seq_id, count)
-            filled += 1
-            count += 1
-            if filled == FRAMES_PER_SHARD:
-                array[count - filled : count] = block
-                filled = 0
-        if count != n_frames:
-            raise EvalError(
-                f"sequence {seq_id!r}: {count} prediction frames given, the dataset has {n_frames}"
-            )
-        if filled:
-            array[count - filled : count] = block[:filled]
-        group.attrs["complete"] = True
+        return info
 
     def close(self) -> None:
         """Record the split and sequence count and mark the store complete."""
         if self._closed:
             return
+        _remove_temporaries(self.path / SEQUENCES)
         splits = sorted(set(self._written.values()))
         if self._split is None:
             self.record["split"] = splits[0] if len(splits) == 1 else "mixed"
@@ -211,6 +206,117 @@ class PredictionWriter:
         self.record["complete"] = True
         self._root.attrs[ATTR_KEY] = self.record
         self._closed = True
+
+
+@dataclass(frozen=True)
+class SequenceTarget:
+    """One sequence group of a predictions store, as a task writes it (picklable; made
+    by :meth:`PredictionWriter.target`).  ``store`` is the store's absolute local path."""
+
+    store: str
+    seq_id: str
+    n_frames: int
+    split: str
+    grid: GridSpec
+    dtype: str
+
+
+def write_sequence_group(target: SequenceTarget, probs: Iterable[np.ndarray]) -> int:
+    """Write every frame of ``target.seq_id`` (float (H, W) probabilities in frame order)
+    as its group of the store; returns the number of frames.
+
+    The frames go to a temporary group of this attempt, renamed into place once all are
+    in.  A group that an earlier attempt of the same task completed is kept as it is, so
+    a retried task never writes a sequence twice.
+    """
+    sequences = Path(target.store) / SEQUENCES
+    final = sequences / target.seq_id
+    if _is_complete(final, target.n_frames):
+        return target.n_frames
+    tmp_name = f"{TEMP_PREFIX}{target.seq_id}-{uuid.uuid4().hex[:12]}"
+    tmp = sequences / tmp_name
+    try:
+        _write_frames(target, f"{SEQUENCES}/{tmp_name}", probs)
+        try:
+            os.rename(tmp, final)
+        except OSError:
+            if not _is_complete(final, target.n_frames):
+                raise
+            shutil.rmtree(tmp)  # a concurrent attempt of this task finished first
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return target.n_frames
+
+
+def _write_frames(target: SequenceTarget, group_path: str, probs: Iterable[np.ndarray]) -> None:
+    shape = target.grid.shape
+    seq_id, n_frames = target.seq_id, target.n_frames
+    group = zarr.open_group(
+        LocalStore(target.store),
+        path=group_path,
+        mode="w-",
+        zarr_format=3,
+        attributes={"n_frames": n_frames, "split": target.split, "complete": False},
+    )
+    array = group.create_array(
+        PROB,
+        shape=(n_frames, *shape),
+        dtype=target.dtype,
+        chunks=(FRAMES_PER_SHARD, *shape),
+        serializer=ShardingCodec(
+            chunk_shape=(1, *shape),
+            codecs=[BytesCodec(), ZstdCodec(level=3), Crc32cCodec()],
+            index_codecs=[BytesCodec(), Crc32cCodec()],
+        ),
+        compressors=None,
+        fill_value=0,
+        dimension_names=PROB_DIMS,
+    )
+    block = np.empty((FRAMES_PER_SHARD, *shape), dtype=target.dtype)
+    filled = 0
+    count = 0
+    for frame in probs:
+        if count >= n_frames:
+            raise EvalError(f"sequence {seq_id!r}: more than its {n_frames} frames were given")
+        block[filled] = _check_frame(frame, shape, seq_id, count)
+        filled += 1
+        count += 1
+        if filled == FRAMES_PER_SHARD:
+            array[count - filled : count] = block
+            filled = 0
+    if count != n_frames:
+        raise EvalError(
+            f"sequence {seq_id!r}: {count} prediction frames given, the dataset has {n_frames}"
+        )
+    if filled:
+        array[count - filled : count] = block[:filled]
+    group.attrs["complete"] = True
+
+
+def _is_complete(seq_dir: Path, n_frames: int) -> bool:
+    """Whether ``seq_dir`` holds a finished group of ``n_frames`` frames."""
+    try:
+        meta = json.loads((seq_dir / "zarr.json").read_text("utf-8"))
+    except FileNotFoundError:
+        return False
+    except (OSError, ValueError) as exc:
+        raise EvalError(f"{seq_dir / 'zarr.json'}: unreadable zarr metadata ({exc})") from None
+    attrs = meta.get("attributes") if isinstance(meta, dict) else None
+    return (
+        isinstance(attrs, dict)
+        and attrs.get("complete") is True
+        and attrs.get("n_frames") == n_frames
+    )
+
+
+def _remove_temporaries(sequences: Path) -> None:
+    """Remove the temporary groups of failed attempts (every task has ended by now)."""
+    if not sequences.is_dir():
+        return
+    for entry in sequences.iterdir():
+        if entry.name.startswith(TEMP_PREFIX):
+            shutil.rmtree(entry, ignore_errors=True)
 
 
 def _check_frame(frame: np.ndarray, shape: tuple[int, int], seq_id: str, index: int) -> np.ndarray:
