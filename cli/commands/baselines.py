@@ -33,6 +33,16 @@ from .._common import echo_json, reports_errors
     metavar="KEY=VALUE",
     help="fsspec option for URL inputs (repeatable), e.g. anon=true.",
 )
+@click.option(
+    "--workers",
+    type=int,
+    default=1,
+    show_default=True,
+    help="Local processes (one sequence each).",
+)
+@click.option(
+    "--scheduler", help="Dask scheduler address tcp://HOST:PORT (or set DASK_SCHEDULER_ADDRESS)."
+)
 @reports_errors
 def command(
     dataset: str,
@@ -43,6 +53,8 @@ def command(
     overwrite: bool,
     as_json: bool,
     storage_option: tuple[str, ...],
+    workers: int,
+    scheduler: str | None,
 ) -> None:
     """Write a baseline's predictions for DATASET to a predictions store.
 
@@ -54,10 +66,19 @@ def command(
     Examples:
       rdbev baselines drive.zarr --res 0.5 --method random-prior -o prior.zarr
       rdbev baselines drive.zarr --method range-energy -o energy.zarr --split all --overwrite
+      rdbev baselines drive.zarr --method range-energy -o energy.zarr --workers 4
     """
     options = parse_storage_options(storage_option) or None
     path = run_baseline(
-        dataset, res, method, output, split=split, overwrite=overwrite, storage_options=options
+        dataset,
+        res,
+        method,
+        output,
+        split=split,
+        overwrite=overwrite,
+        storage_options=options,
+        workers=workers,
+        scheduler=scheduler,
     )
     preds = open_predictions(path)
     frames = sum(int(preds.probs(s).shape[0]) for s in preds.sequence_ids())

@@ -11,10 +11,15 @@
   cell takes ``E_norm[floor(range_m / range_gate_m)]`` with ``range_m`` the distance of
   its centre from the radar (:func:`~rdbev_data.eval.bands.cell_polar`); cells beyond
   the last range gate get 0.  This assumes azimuthal symmetry, as in the paper.
+
+:func:`run_baseline` writes one sequence per task through :mod:`rdbev_data.parallel`
+(serial, ``workers`` local processes or the Dask cluster at ``scheduler``); the store's
+root record is this process's.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -25,7 +30,7 @@ from ..config import GridSpec, RadarConfig
 from ..errors import EvalError, LabelError
 from .bands import cell_polar
 from .evaluation import open_dataset_arg, parse_res, parse_split
-from .predictions import PredictionWriter
+from .predictions import PredictionWriter, SequenceTarget, write_sequence_group
 
 __all__ = [
     "BASELINES",
@@ -138,9 +143,20 @@ def run_baseline(
     *,
     storage_options: dict[str, Any] | None = None,
     progress: Callable[[int], None] | None = None,
+    workers: int = 1,
+    scheduler: str | None = None,
 ) -> Path:
     """Write the ``method`` baseline's predictions for ``split`` ("val", "train" or "all")
-    of the dataset at ``location`` to the predictions store ``out``; returns ``out``."""
+    of the dataset at ``location`` to the predictions store ``out``; returns ``out``.
+
+    One task per sequence, run by ``workers`` local processes or the Dask cluster at
+    ``scheduler`` (or ``DASK_SCHEDULER_ADDRESS``); tasks in other processes open the
+    dataset at its location, so an opened dataset passed as ``location`` must be one
+    :func:`~rdbev_data.store.open_dataset` can reopen there.  ``progress`` gets the
+    number of frames written so far after each sequence.
+    """
+    from ..parallel import make_executor
+
     if method not in BASELINES:
         raise EvalError(f"baseline {method!r} is not one of {BASELINES}")
     res_key = parse_res(res)
@@ -150,12 +166,13 @@ def run_baseline(
     if not infos:
         raise EvalError(f"{ds.location}: the dataset has no sequences in split {split!r}")
     grid = label_grid(ds, res_key)
+    prior: np.float16 | None = None
     if method == "random-prior":
         pos_frac, cells, frames = train_pos_frac(ds, res_key)
-        value = np.float16(pos_frac)
+        prior = np.float16(pos_frac)
         params: dict[str, Any] = {
             "pos_frac_train": pos_frac,
-            "value": float(value),
+            "value": float(prior),
             "train_cells": cells,
             "train_frames": frames,
         }
@@ -168,17 +185,49 @@ def run_baseline(
         }
     producer = {"kind": "baseline", "name": method, "params": params}
     out_path = Path(out)
-    done = 0
-    with PredictionWriter(out_path, ds, grid, producer, overwrite=overwrite, split=split) as writer:
-        for info in infos:
-            if method == "random-prior":
-                frames_iter = _constant_frames(info.n_frames, grid, value)
-            else:
-                frames_iter = _range_energy_frames(ds.sequence(info.id), grid, ds.rig.radar)
-            done += writer.write_sequence(info.id, frames_iter)
-            if progress is not None:
-                progress(done)
+    executor = make_executor(min(workers, len(infos)), scheduler)
+    try:
+        # This process works on the opened dataset; others reopen it at its location.
+        source = ds if executor.name == "serial" else _task_location(ds.location)
+        options = getattr(ds, "storage_options", None) or storage_options or None
+        with PredictionWriter(
+            out_path, ds, grid, producer, overwrite=overwrite, split=split
+        ) as writer:
+            targets = [writer.target(info.id) for info in infos]
+            tasks = [(source, options, t, ds.rig.radar, prior) for t in targets]
+            done = 0
+            for target, n_frames in zip(
+                targets, executor.map(_baseline_sequence, tasks), strict=True
+            ):
+                writer.mark_written(target.seq_id)
+                done += n_frames
+                if progress is not None:
+                    progress(done)
+    finally:
+        executor.close()
     return out_path
+
+
+def _baseline_sequence(
+    source: Any,
+    storage_options: dict[str, Any] | None,
+    target: SequenceTarget,
+    radar: RadarConfig,
+    prior: np.float16 | None,
+) -> int:
+    """Write one sequence's baseline predictions (a task: it owns that sequence's group):
+    the random prior's constant ``prior``, or range-energy when it is None."""
+    if prior is not None:
+        frames = _constant_frames(target.n_frames, target.grid, prior)
+    else:
+        seq = open_dataset_arg(source, storage_options).sequence(target.seq_id)
+        frames = _range_energy_frames(seq, target.grid, radar)
+    return write_sequence_group(target, frames)
+
+
+def _task_location(location: str) -> str:
+    """``location`` as another process opens it: URLs as they are, local paths absolute."""
+    return location if "://" in location else os.path.abspath(location)
 
 
 def _constant_frames(n_frames: int, grid: GridSpec, value: np.float16) -> Iterator[np.ndarray]:
