@@ -93,7 +93,7 @@ def run_all(args: argparse.Namespace, names: Sequence[str]) -> dict[str, Any]:
             "val",
             out=out / "preds" / f"{name}.zarr",
             device=args.device,
-            workers=args.workers,
+            loader_workers=args.workers,
             overwrite=True,
             progress=False,
         )

@@ -33,11 +33,21 @@ from .._common import reports_errors
 )
 @click.option("--batch-size", type=click.IntRange(min=1), default=8, show_default=True)
 @click.option(
-    "--workers",
+    "--loader-workers",
     type=click.IntRange(min=0),
     default=0,
     show_default=True,
-    help="DataLoader worker processes.",
+    help="DataLoader worker processes (per task).",
+)
+@click.option(
+    "--workers",
+    type=int,
+    default=1,
+    show_default=True,
+    help="Local processes (one sequence each).",
+)
+@click.option(
+    "--scheduler", help="Dask scheduler address tcp://HOST:PORT (or set DASK_SCHEDULER_ADDRESS)."
 )
 @click.option(
     "--amp",
@@ -48,6 +58,13 @@ from .._common import reports_errors
 )
 @click.option("--overwrite", is_flag=True, help="Replace an existing predictions store at OUT.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
+@click.option(
+    "--storage-option",
+    "storage_option",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="fsspec option for URL inputs (repeatable), e.g. anon=true.",
+)
 @reports_errors
 def command(
     run_dir: str,
@@ -56,10 +73,13 @@ def command(
     out: str,
     device: str,
     batch_size: int,
+    loader_workers: int,
     workers: int,
+    scheduler: str | None,
     amp: str,
     overwrite: bool,
     no_progress: bool,
+    storage_option: tuple[str, ...],
 ) -> None:
     """Predict occupancy for DATASET's frames with the model of RUN_DIR.
 
@@ -70,10 +90,13 @@ def command(
     Examples:
       rdbev predict runs/ab drive.zarr -o preds/ab.zarr
       rdbev predict runs/ab/checkpoint.pt drive.zarr --split all --device cpu -o preds/all.zarr
+      rdbev predict runs/ab drive.zarr --device cpu --workers 4 -o preds/ab.zarr --overwrite
       rdbev eval drive.zarr preds/ab.zarr --res 0.5
     """
     from rdbev_data.model import predict
+    from rdbev_data.store import parse_storage_options
 
+    options = parse_storage_options(storage_option) or None
     path = predict(
         run_dir,
         dataset,
@@ -81,9 +104,12 @@ def command(
         out=out,
         device=device,
         batch_size=batch_size,
+        loader_workers=loader_workers,
         workers=workers,
+        scheduler=scheduler,
         amp=amp,
         overwrite=overwrite,
         progress=not no_progress,
+        storage_options=options,
     )
     click.echo(f"wrote {path}")
