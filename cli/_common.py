@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import functools
 import json
 import sys
@@ -13,6 +14,8 @@ import click
 from rdbev_data.errors import RdbevError
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+_DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
 
 
 def reports_errors(func: F) -> F:
@@ -28,7 +31,12 @@ def reports_errors(func: F) -> F:
             sys.exit(1)
         except OSError as exc:
             where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
-            click.echo(f"error: {where}{exc.strerror or exc}", err=True)
+            hint = (
+                "; free space on that disk, then rerun the same command"
+                if exc.errno in _DISK_FULL
+                else ""
+            )
+            click.echo(f"error: {where}{exc.strerror or exc}{hint}", err=True)
             sys.exit(1)
         except KeyboardInterrupt:
             click.echo(

@@ -2,15 +2,19 @@
 
 Rows are buffered until a shard is full and then written in one call, so every shard
 is written exactly once (no read-modify-write of a partial shard) and a writer never
-holds more than one shard per array in memory.
+holds more than one shard per array in memory.  An OS error while writing (a full
+disk) names the array's folder.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import zarr
 
 from ..errors import DatasetError
+from ._fsops import names_path
 
 __all__ = ["ShardAppender"]
 
@@ -26,6 +30,9 @@ class ShardAppender:
         self._buffer: np.ndarray | None = None
         self._fill = 0
         self.written = 0
+        store = array.store_path.store
+        root = getattr(store, "root", None)
+        self._where = Path(root) / array.path if root is not None else Path(array.path)
 
     @property
     def rows(self) -> int:
@@ -58,18 +65,20 @@ class ShardAppender:
     def close(self) -> int:
         """Write what is buffered and trim the array to the rows appended; returns them."""
         total = self.rows
-        if self.array.shape[0] != total:
-            self.array.resize((total, *self.row_shape))
-        if self._fill and self._buffer is not None:
-            self.array[self.written : total] = self._buffer[: self._fill]
-            self.written = total
-            self._fill = 0
+        with names_path(self._where):
+            if self.array.shape[0] != total:
+                self.array.resize((total, *self.row_shape))
+            if self._fill and self._buffer is not None:
+                self.array[self.written : total] = self._buffer[: self._fill]
+                self.written = total
+                self._fill = 0
         self._buffer = None
         return total
 
     def _write(self, block: np.ndarray) -> None:
         end = self.written + block.shape[0]
-        if end > self.array.shape[0]:
-            self.array.resize((end, *self.row_shape))
-        self.array[self.written : end] = block
+        with names_path(self._where):
+            if end > self.array.shape[0]:
+                self.array.resize((end, *self.row_shape))
+            self.array[self.written : end] = block
         self.written = end

@@ -1,5 +1,6 @@
 """Local-filesystem steps that make writes atomic: temporary folders, renames into
-place, leftover clean-up, and consolidated metadata."""
+place, leftover clean-up, consolidated metadata, and OS errors that name the path being
+written."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import os
 import shutil
 import socket
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +26,7 @@ from ._remote import TempHidingStore, local_path
 __all__ = [
     "consolidate",
     "mark_owner",
+    "names_path",
     "publish",
     "read_node_attrs",
     "remove_leftovers",
@@ -36,9 +39,10 @@ _OWNER_FILE = ".rdbev-writer.json"
 
 def mark_owner(folder: Path) -> None:
     """Record in ``folder`` (a temporary node) which process is writing it."""
-    folder.mkdir(parents=True, exist_ok=True)
     owner = {"host": socket.gethostname(), "pid": os.getpid()}
-    (folder / _OWNER_FILE).write_text(json.dumps(owner), "utf-8")
+    with names_path(folder):
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / _OWNER_FILE).write_text(json.dumps(owner), "utf-8")
 
 
 def _owner(folder: Path) -> Any:
@@ -122,6 +126,18 @@ def publish(tmp: Path, final: Path, *, replace: bool) -> None:
     (final / _OWNER_FILE).unlink(missing_ok=True)
 
 
+@contextlib.contextmanager
+def names_path(path: Path) -> Iterator[None]:
+    """Give an OS error raised while writing ``path`` that name when it has none: a
+    full disk fails in ``write()``, which names no file, and the user must learn where."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename is not None:
+            raise
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+
+
 def consolidate(location: str | Path) -> None:
     """Rewrite the consolidated metadata of a local dataset (after labels were added),
     leaving out nodes still being written, so remote readers see every finished node."""
@@ -131,7 +147,7 @@ def consolidate(location: str | Path) -> None:
             f"no dataset at {str(path)!r} (no zarr.json there): check the path"
         )
     store = TempHidingStore(LocalStore(path))
-    with warnings.catch_warnings():
+    with names_path(path / "zarr.json"), warnings.catch_warnings():
         warnings.simplefilter("ignore", ZarrUserWarning)
         zarr.consolidate_metadata(store, zarr_format=3)
 

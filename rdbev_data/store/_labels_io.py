@@ -21,7 +21,14 @@ from zarr.storage import LocalStore
 from .. import __version__
 from ..errors import DatasetError, LabelError
 from ._appender import ShardAppender
-from ._fsops import mark_owner, publish, read_node_attrs, remove_leftovers, remove_tree
+from ._fsops import (
+    mark_owner,
+    names_path,
+    publish,
+    read_node_attrs,
+    remove_leftovers,
+    remove_tree,
+)
 from ._layout import (
     LABEL_ARRAY,
     LABELS,
@@ -86,11 +93,12 @@ def write_labels(
     tmp = labels_dir / temp_name(key, os.getpid())
     remove_tree(tmp)
     try:
-        group = zarr.open_group(
-            store, path=tmp.relative_to(root).as_posix(), mode="w", zarr_format=3
-        )
-        mark_owner(tmp)
-        array = create_array(group, LABEL_ARRAY, n_frames, (height, width))
+        with names_path(tmp):
+            group = zarr.open_group(
+                store, path=tmp.relative_to(root).as_posix(), mode="w", zarr_format=3
+            )
+            mark_owner(tmp)
+            array = create_array(group, LABEL_ARRAY, n_frames, (height, width))
         appender = ShardAppender(array, LABEL_ARRAY.chunks_and_shards((height, width))[1][0])
         for i, state in enumerate(states):
             if i >= n_frames:
@@ -107,7 +115,8 @@ def write_labels(
                 f"labels {key!r} of sequence {seq_id!r}: {appender.rows} frames given, the sequence has {n_frames}"
             )
         appender.close()
-        group.update_attributes(record)
+        with names_path(tmp / "zarr.json"):
+            group.update_attributes(record)
         publish(tmp, final, replace=True)
     except BaseException:
         remove_tree(tmp)

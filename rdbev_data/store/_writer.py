@@ -27,7 +27,15 @@ from ..config import RigConfig, SplitConfig, SyncConfig
 from ..errors import DatasetError
 from ._appender import ShardAppender
 from ._checked import attrs_of, get_array
-from ._fsops import consolidate, mark_owner, publish, read_node_attrs, remove_leftovers, remove_tree
+from ._fsops import (
+    consolidate,
+    mark_owner,
+    names_path,
+    publish,
+    read_node_attrs,
+    remove_leftovers,
+    remove_tree,
+)
 from ._index import sequence_rows, write_index
 from ._layout import (
     EXTRA_DTYPES,
@@ -122,13 +130,14 @@ class DatasetWriter:
             record["created"] = existing.get("created", record["created"])
         self._record = record
         self.path.mkdir(parents=True, exist_ok=True)
-        root = zarr.open_group(LocalStore(self.path), mode="a", zarr_format=3)
-        if not append and not (existing is not None and existing.get("complete") is True):
-            # An append, or a rerun over a finalized dataset, leaves the finalized record
-            # as it is until finalize(), so readers keep reading it meanwhile and a failed
-            # or interrupted run changes nothing they see.
-            root.attrs[ROOT_KEY] = record
-        root.require_group(SEQUENCES)
+        with names_path(self.path / "zarr.json"):
+            root = zarr.open_group(LocalStore(self.path), mode="a", zarr_format=3)
+            if not append and not (existing is not None and existing.get("complete") is True):
+                # An append, or a rerun over a finalized dataset, leaves the finalized record
+                # as it is until finalize(), so readers keep reading it meanwhile and a failed
+                # or interrupted run changes nothing they see.
+                root.attrs[ROOT_KEY] = record
+            root.require_group(SEQUENCES)
         self.removed_leftovers = remove_leftovers(self.path / SEQUENCES)
 
     def _existing_record(self, overwrite: bool) -> dict[str, Any] | None:
@@ -260,7 +269,9 @@ class DatasetWriter:
                 f"finalize: the ingest report must be a dict, got {type(report).__name__}"
             )
         summaries: list[dict[str, Any]] = []
-        frames = write_index(self.path / INDEX_FILE, self._index_tables(splits, summaries))
+        index = self.path / INDEX_FILE
+        with names_path(index):
+            frames = write_index(index, self._index_tables(splits, summaries))
         frames_per_split: dict[str, int] = {}
         for summary in summaries:
             frames_per_split[summary["split"]] = (
@@ -278,8 +289,9 @@ class DatasetWriter:
         problems = schema_problems(record, "dataset", "dataset record")
         if problems:
             raise DatasetError("finalize: " + "; ".join(problems[:5]))
-        root = zarr.open_group(LocalStore(self.path), mode="a", zarr_format=3)
-        root.attrs[ROOT_KEY] = record
+        with names_path(self.path / "zarr.json"):
+            root = zarr.open_group(LocalStore(self.path), mode="a", zarr_format=3)
+            root.attrs[ROOT_KEY] = record
         self._record = record
         consolidate(self.path)
 
@@ -290,8 +302,11 @@ class DatasetWriter:
         first = 0
         for seq_id in sorted(splits):
             split = splits[seq_id]
-            group = zarr.open_group(store, path=f"{SEQUENCES}/{seq_id}", mode="a", zarr_format=3)
-            group.attrs["split"] = split
+            with names_path(self.path / SEQUENCES / seq_id / "zarr.json"):
+                group = zarr.open_group(
+                    store, path=f"{SEQUENCES}/{seq_id}", mode="a", zarr_format=3
+                )
+                group.attrs["split"] = split
             attrs = attrs_of(group)
             where = f"{self.path}/{SEQUENCES}/{seq_id}"
 
@@ -378,14 +393,15 @@ class SequenceWriter:
         self._owner._open.add(self.id)
         try:
             store = LocalStore(self._owner.path)
-            self._group = zarr.open_group(
-                store,
-                path=self._tmp.relative_to(self._owner.path).as_posix(),
-                mode="w",
-                zarr_format=3,
-            )
-            mark_owner(self._tmp)
-            self._create_arrays()
+            with names_path(self._tmp):
+                self._group = zarr.open_group(
+                    store,
+                    path=self._tmp.relative_to(self._owner.path).as_posix(),
+                    mode="w",
+                    zarr_format=3,
+                )
+                mark_owner(self._tmp)
+                self._create_arrays()
         except BaseException:
             self._abort()
             raise
@@ -552,7 +568,8 @@ class SequenceWriter:
         group = self._group
         if group is None:  # pragma: no cover - set by __enter__
             raise DatasetError("sequence writer not entered")
-        group.update_attributes(record)
+        with names_path(self._tmp / "zarr.json"):
+            group.update_attributes(record)
         publish(self._tmp, self._owner.path / SEQUENCES / self.id, replace=False)
         self._closed = True
         self._owner._open.discard(self.id)

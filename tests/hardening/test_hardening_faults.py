@@ -244,7 +244,10 @@ def test_full_disk_is_one_clean_error_and_leaves_nothing_valid_looking(
     result = hl.invoke(
         ["ingest", str(log.path), "-o", str(out), "--rig", str(rig_path)], expect=(1,)
     )
-    assert "No space left on device" in result.stderr
+    # the line names the file being written (under the dataset) and says what to do
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"error: {out}/") and ": No space left on device; free space" in line
+    assert line.endswith("then rerun the same command")
     _assert_nothing_half_visible(out)
     check = hl.invoke(["validate", str(out)], expect=(1,))
     assert "not finalized" in check.output or "invalid" in check.output
