@@ -5,7 +5,9 @@ pass 1 decodes every frame but keeps only its time, pairing and sequence cuts ar
 computed on those time arrays, and pass 2 decodes again and streams each paired
 frame straight into its sequence group.  A sequence becomes visible only when it
 is complete (the store renames it into place), so rerunning an interrupted ingest
-skips the sequences already written and completes the rest.
+skips the sequences already written and completes the rest.  With ``--replace`` the
+store stages the new sequences and swaps them in at finalize, so the old ones stay
+readable until then.
 """
 
 from __future__ import annotations
@@ -394,8 +396,6 @@ def ingest(
     report = IngestReport(output=str(output), skipped_inputs=skipped)
     opened = [(path, _source_records(open_recording([path]))) for path in recordings]
     sources = [s for _, recs in opened for s in recs]
-    previous = _root_record(output) if options.append else None
-
     writer = DatasetWriter(
         output,
         rig=options.rig,
@@ -405,6 +405,9 @@ def ingest(
         overwrite=options.overwrite and not options.append,
         append=options.append,
     )
+    # Read after opening the writer: that finishes a replace which stopped half-way,
+    # and the record it leaves is the one this run appends to.
+    previous = _root_record(output) if options.append else None
     kept_splits: dict[str, str] = {}
     replaced_splits: dict[str, str] = {}
     if options.append:
@@ -421,7 +424,8 @@ def ingest(
                 f"{path}: already in the dataset (same SHA-256 as {sorted(old)[0]}); "
                 "pass --replace to ingest it again in place of its old sequences"
             )
-        writer.remove_sequences(sorted(replaced))
+        # The old sequences stay readable until finalize swaps their replacements in.
+        writer.replace_sequences(sorted(replaced))
         replaced_splits = {k: kept_splits.pop(k) for k in sorted(replaced)}
         report.replaced = sorted(replaced)
     done = writer.completed_sequences()

@@ -1,15 +1,17 @@
 """Local-filesystem steps that make writes atomic: temporary folders, renames into
-place, leftover clean-up, consolidated metadata, and OS errors that name the path being
-written."""
+place (and swaps of a finished node with the one it replaces), leftover clean-up,
+consolidated metadata, and OS errors that name the path being written."""
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import errno
 import json
 import os
 import shutil
 import socket
+import sys
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -25,16 +27,26 @@ from ._remote import TempHidingStore, local_path
 
 __all__ = [
     "consolidate",
+    "exchange",
+    "held_by_other_writer",
     "mark_owner",
+    "move_in",
     "names_path",
     "publish",
     "read_node_attrs",
     "remove_leftovers",
     "remove_tree",
+    "write_json",
 ]
 
 # A file in a temporary node's folder naming the process writing it; zarr ignores it.
 _OWNER_FILE = ".rdbev-writer.json"
+# A file in a staged node (finished, waiting to replace a node): it moves with the node's
+# folder, so after a swap it tells the new node from the old one at the staged name.
+STAGED_MARK = ".rdbev-staged"
+
+_AT_FDCWD = -100
+_RENAME_EXCHANGE = 2
 
 
 def mark_owner(folder: Path) -> None:
@@ -62,6 +74,12 @@ def read_node_attrs(folder: Path) -> dict[str, Any] | None:
         raise DatasetError(f"{folder / 'zarr.json'}: unreadable zarr metadata ({exc})") from None
     attrs = meta.get("attributes", {}) if isinstance(meta, dict) else {}
     return attrs if isinstance(attrs, dict) else {}
+
+
+def held_by_other_writer(folder: Path) -> bool:
+    """Whether another live process on this host is writing the temporary ``folder``."""
+    owner = _owner(folder)
+    return _alive(owner) and owner.get("pid") != os.getpid()
 
 
 def _alive(owner: Any) -> bool:
@@ -124,6 +142,59 @@ def publish(tmp: Path, final: Path, *, replace: bool) -> None:
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     (final / _OWNER_FILE).unlink(missing_ok=True)
+
+
+def exchange(a: Path, b: Path) -> bool:
+    """Swap the existing paths ``a`` and ``b`` in one step (Linux ``renameat2`` with
+    ``RENAME_EXCHANGE``), so that neither name is ever missing; False (and nothing
+    changed) where the system or the filesystem cannot."""
+    if not sys.platform.startswith("linux"):
+        return False
+    libc = ctypes.CDLL(None, use_errno=True)
+    renameat2 = getattr(libc, "renameat2", None)
+    if renameat2 is None:
+        return False
+    renameat2.argtypes = [
+        ctypes.c_int,
+        ctypes.c_char_p,
+        ctypes.c_int,
+        ctypes.c_char_p,
+        ctypes.c_uint,
+    ]
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EXDEV):
+        return False
+    raise OSError(code, os.strerror(code), str(a), None, str(b))
+
+
+def move_in(staged: Path, final: Path, trash: Path) -> None:
+    """Put the staged node ``staged`` (marked with :data:`STAGED_MARK`) at ``final``.
+
+    An existing ``final`` is swapped out in one step where the filesystem allows (it then
+    sits at ``staged``, unmarked), else renamed to ``trash`` first.  Safe to repeat after
+    a crash at any point: a marked ``staged`` is still to be moved in, an unmarked one is
+    the old node."""
+    if (staged / STAGED_MARK).is_file():
+        if not final.exists():
+            os.rename(staged, final)
+        elif not exchange(staged, final):
+            remove_tree(trash)
+            os.rename(final, trash)
+            os.rename(staged, final)
+    (final / STAGED_MARK).unlink(missing_ok=True)
+
+
+def write_json(path: Path, value: Any) -> None:
+    """Write ``value`` as JSON to ``path`` atomically (temporary file, then rename)."""
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.partial")
+    try:
+        with names_path(path):
+            tmp.write_text(json.dumps(value), "utf-8")
+            os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 @contextlib.contextmanager

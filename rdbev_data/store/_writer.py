@@ -5,6 +5,17 @@ shard per array at a time, and renamed to ``sequences/<id>`` only when its conte
 manager exits cleanly; on an exception the temporary group is removed.  So an
 interrupted ingest never leaves a half sequence that looks valid, and a rerun skips
 :meth:`DatasetWriter.completed_sequences` and redoes the rest.
+
+Replacing sequences (``ingest --append --replace``) keeps the old ones in place until
+:meth:`DatasetWriter.finalize`: the run's sequences are written to a staging folder
+``.tmp-replace-<pid>/`` (hidden from readers and from the consolidated metadata),
+and finalize swaps them in as one commit.  It first writes a journal
+(``.tmp-replace-<pid>/commit.json``: the new root record and the sequences to move),
+then swaps each staged sequence with the old one (one ``renameat2`` exchange where the
+filesystem allows, else two renames), moves the new index into place and writes the
+root record.  A crash before the journal leaves the old dataset as it was; after it,
+the next :class:`DatasetWriter` opened on the dataset (a rerun) finishes the commit
+before anything else.
 """
 
 from __future__ import annotations
@@ -28,13 +39,17 @@ from ..errors import DatasetError
 from ._appender import ShardAppender
 from ._checked import attrs_of, get_array
 from ._fsops import (
+    STAGED_MARK,
     consolidate,
+    held_by_other_writer,
     mark_owner,
+    move_in,
     names_path,
     publish,
     read_node_attrs,
     remove_leftovers,
     remove_tree,
+    write_json,
 )
 from ._index import sequence_rows, write_index
 from ._layout import (
@@ -47,6 +62,7 @@ from ._layout import (
     POINT_FIELDS,
     SEQUENCE_ARRAYS,
     SEQUENCES,
+    TEMP_PREFIX,
     ArrayLayout,
     check_cube_shape,
     extra_layout,
@@ -62,6 +78,8 @@ __all__ = ["DatasetWriter", "SequenceWriter", "create_array"]
 _EXTRA_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
 _COMPARED = ("rig", "sync", "split", "sources")
 _SPLIT_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
+_STAGING = "replace"
+_JOURNAL = "commit.json"
 
 
 def create_array(
@@ -94,7 +112,8 @@ class DatasetWriter:
 
     The writer holds no open files, and can be copied to forked worker processes; each
     process may write different sequences at the same time.  ``removed_leftovers``
-    lists the temporary nodes of dead writers removed when it was opened.
+    lists the temporary nodes of dead writers removed when it was opened.  Opening it
+    first finishes the commit of a replace run that stopped half-way.
     """
 
     def __init__(
@@ -111,6 +130,8 @@ class DatasetWriter:
         self.path = local_path(path, "write")
         self.rig = rig
         self._open: set[str] = set()
+        self._replacing: frozenset[str] = frozenset()
+        self._staging: Path | None = None
         record = new_root_record(rig=rig, sync=sync, split=split, sources=sources)
         existing = self._existing_record(overwrite and not append)
         if existing is None and append:
@@ -138,7 +159,9 @@ class DatasetWriter:
                 # or interrupted run changes nothing they see.
                 root.attrs[ROOT_KEY] = record
             root.require_group(SEQUENCES)
-        self.removed_leftovers = remove_leftovers(self.path / SEQUENCES)
+        self.removed_leftovers = remove_leftovers(self.path / SEQUENCES) + remove_leftovers(
+            self.path, match=f"{_STAGING}-"
+        )
 
     def _existing_record(self, overwrite: bool) -> dict[str, Any] | None:
         if not self.path.exists():
@@ -159,6 +182,10 @@ class DatasetWriter:
         if overwrite:
             shutil.rmtree(self.path)
             return None
+        if self._finish_commits():
+            record = (read_node_attrs(self.path) or {}).get(ROOT_KEY)
+            if not isinstance(record, dict):  # pragma: no cover - the commit wrote one
+                raise DatasetError(f"{self.path}: no dataset record after finishing a replace")
         if str(record.get("format_version", "")).split(".")[0] != FORMAT_VERSION.split(".")[0]:
             raise DatasetError(
                 f"{self.path} holds a dataset of format_version {record.get('format_version')!r}; "
@@ -166,6 +193,21 @@ class DatasetWriter:
                 "to replace it, or choose a new path"
             )
         return record
+
+    def _finish_commits(self) -> bool:
+        """Finish the commits of replace runs that stopped after writing their journal
+        (see the module docstring); whether there was one."""
+        finished = False
+        for journal in sorted(self.path.glob(f"{TEMP_PREFIX}{_STAGING}-*/{_JOURNAL}")):
+            staging = journal.parent
+            if held_by_other_writer(staging):
+                raise DatasetError(
+                    f"{self.path}: another rdbev process is finishing a replace in it "
+                    f"({staging.name}); wait for it to end, then rerun"
+                )
+            _finish_commit(self.path, staging)
+            finished = True
+        return finished
 
     def existing_sources(self) -> list[dict[str, Any]]:
         """Source records (path, format, size_bytes, sha256) of what was ingested before."""
@@ -176,7 +218,7 @@ class DatasetWriter:
     def existing_splits(self) -> dict[str, str]:
         """Split of every complete sequence that already has one (appending keeps them)."""
         out = {}
-        for seq_id in self.completed_sequences():
+        for seq_id in _complete_in(self.path / SEQUENCES):
             attrs = read_node_attrs(self.path / SEQUENCES / seq_id) or {}
             if isinstance(attrs.get("split"), str):
                 out[seq_id] = attrs["split"]
@@ -185,38 +227,34 @@ class DatasetWriter:
     def sequence_sources(self) -> dict[str, str]:
         """``source`` attribute of every complete sequence."""
         out = {}
-        for seq_id in self.completed_sequences():
+        for seq_id in _complete_in(self.path / SEQUENCES):
             attrs = read_node_attrs(self.path / SEQUENCES / seq_id) or {}
             out[seq_id] = str(attrs.get("source", ""))
         return out
 
-    def remove_sequences(self, seq_ids: Collection[str]) -> None:
-        """Remove complete sequences (``ingest --replace``): each is renamed aside first,
-        so readers never see half of one."""
-        for seq_id in seq_ids:
-            parse_sequence_id(seq_id)
-            final = self.path / SEQUENCES / seq_id
-            if not final.is_dir():
-                continue
-            aside = final.with_name(f"{OLD_PREFIX}{seq_id}-{os.getpid()}")
-            os.replace(final, aside)
-            remove_tree(aside)
+    def replace_sequences(self, seq_ids: Collection[str]) -> None:
+        """Replace the complete sequences ``seq_ids`` (``ingest --append --replace``).
+
+        They stay as they are until :meth:`finalize`, and every sequence this writer
+        writes from now on is staged; finalize swaps the staged ones in and drops the
+        replaced ones that got no successor (see the module docstring).  Call it before
+        writing sequences and before handing the writer to worker processes."""
+        ids = frozenset(parse_sequence_id(seq_id) for seq_id in seq_ids)
+        if not ids:
+            return
+        if self._staging is None:
+            staging = self.path / temp_name(_STAGING, os.getpid())
+            remove_tree(staging)
+            mark_owner(staging)
+            self._staging = staging
+        self._replacing |= ids
 
     def completed_sequences(self) -> set[str]:
-        """Ids of the sequences already complete (renamed into place)."""
-        folder = self.path / SEQUENCES
-        done = set()
-        if folder.is_dir():
-            for entry in folder.iterdir():
-                if not entry.is_dir():
-                    continue
-                try:
-                    parse_sequence_id(entry.name)
-                except DatasetError:
-                    continue
-                attrs = read_node_attrs(entry)
-                if attrs is not None and attrs.get("complete") is True:
-                    done.add(entry.name)
+        """Ids of the sequences already complete (renamed into place) and not being
+        replaced, and of those staged to replace them."""
+        done = _complete_in(self.path / SEQUENCES) - self._replacing
+        if self._staging is not None:
+            done |= _complete_in(self._staging)
         return done
 
     def sequence_writer(
@@ -234,7 +272,8 @@ class DatasetWriter:
             )
         if seq_id in self._open:
             raise DatasetError(f"sequence {seq_id!r} is already being written by this writer")
-        if (self.path / SEQUENCES / seq_id).exists():
+        staged = self._staging is not None and (self._staging / seq_id).exists()
+        if staged or (seq_id not in self._replacing and (self.path / SEQUENCES / seq_id).exists()):
             raise DatasetError(
                 f"sequence {seq_id!r} is already complete in {self.path}; skip the ids in "
                 "completed_sequences() when resuming"
@@ -243,7 +282,8 @@ class DatasetWriter:
 
     def finalize(self, splits: dict[str, str], report: dict[str, Any]) -> None:
         """Write each sequence's split, ``index.parquet``, the root record and the
-        consolidated metadata.  ``splits`` maps every complete sequence id to its split."""
+        consolidated metadata, swapping in the staged sequences of a replace.  ``splits``
+        maps every id of :meth:`completed_sequences` to its split."""
         if self._open:
             raise DatasetError(
                 f"cannot finalize while sequences {sorted(self._open)!r} are being written"
@@ -269,7 +309,7 @@ class DatasetWriter:
                 f"finalize: the ingest report must be a dict, got {type(report).__name__}"
             )
         summaries: list[dict[str, Any]] = []
-        index = self.path / INDEX_FILE
+        index = (self._staging or self.path) / INDEX_FILE
         with names_path(index):
             frames = write_index(index, self._index_tables(splits, summaries))
         frames_per_split: dict[str, int] = {}
@@ -289,11 +329,31 @@ class DatasetWriter:
         problems = schema_problems(record, "dataset", "dataset record")
         if problems:
             raise DatasetError("finalize: " + "; ".join(problems[:5]))
-        with names_path(self.path / "zarr.json"):
-            root = zarr.open_group(LocalStore(self.path), mode="a", zarr_format=3)
-            root.attrs[ROOT_KEY] = record
+        if self._staging is None:
+            _write_root_record(self.path, record)
+            consolidate(self.path)
+        else:
+            self._commit(record)
         self._record = record
-        consolidate(self.path)
+
+    def _commit(self, record: dict[str, Any]) -> None:
+        """Swap the staged sequences in (see the module docstring)."""
+        staging = self._staging
+        if staging is None:  # pragma: no cover - finalize calls it with staging only
+            raise DatasetError("no replace to commit")
+        moved = sorted(_complete_in(staging))
+        for seq_id in moved:
+            (staging / seq_id / STAGED_MARK).touch()
+        journal = {"record": record, "sequences": moved, "removed": sorted(self._replacing)}
+        write_json(staging / _JOURNAL, journal)
+        _finish_commit(self.path, staging)
+        self._staging, self._replacing = None, frozenset()
+
+    def _node(self, seq_id: str) -> str:
+        """Path of sequence ``seq_id``'s group relative to the dataset (staged or final)."""
+        if self._staging is not None and (self._staging / seq_id).is_dir():
+            return f"{self._staging.name}/{seq_id}"
+        return f"{SEQUENCES}/{seq_id}"
 
     def _index_tables(
         self, splits: dict[str, str], summaries: list[dict[str, Any]]
@@ -302,13 +362,12 @@ class DatasetWriter:
         first = 0
         for seq_id in sorted(splits):
             split = splits[seq_id]
-            with names_path(self.path / SEQUENCES / seq_id / "zarr.json"):
-                group = zarr.open_group(
-                    store, path=f"{SEQUENCES}/{seq_id}", mode="a", zarr_format=3
-                )
+            node = self._node(seq_id)
+            with names_path(self.path / node / "zarr.json"):
+                group = zarr.open_group(store, path=node, mode="a", zarr_format=3)
                 group.attrs["split"] = split
             attrs = attrs_of(group)
-            where = f"{self.path}/{SEQUENCES}/{seq_id}"
+            where = f"{self.path}/{node}"
 
             def values(rel: str, group: zarr.Group = group, where: str = where) -> np.ndarray:
                 return np.asarray(get_array(group, rel, where)[:])
@@ -333,6 +392,63 @@ class DatasetWriter:
                 }
             )
             yield table
+
+
+def _complete_in(folder: Path) -> set[str]:
+    """Ids of the complete sequence groups in ``folder``."""
+    done = set()
+    if folder.is_dir():
+        for entry in folder.iterdir():
+            if not entry.is_dir():
+                continue
+            try:
+                parse_sequence_id(entry.name)
+            except DatasetError:
+                continue
+            attrs = read_node_attrs(entry)
+            if attrs is not None and attrs.get("complete") is True:
+                done.add(entry.name)
+    return done
+
+
+def _finish_commit(path: Path, staging: Path) -> None:
+    """Carry out the commit journal in ``staging`` (see the module docstring): every
+    step can be repeated, so a commit stopped anywhere is finished by running it again."""
+    journal_path = staging / _JOURNAL
+    try:
+        journal = json.loads(journal_path.read_text("utf-8"))
+        moved = [parse_sequence_id(seq_id) for seq_id in journal["sequences"]]
+        removed = [parse_sequence_id(seq_id) for seq_id in journal["removed"]]
+        record = journal["record"]
+    except (OSError, ValueError, KeyError, TypeError, DatasetError) as exc:
+        raise DatasetError(
+            f"{journal_path}: unreadable commit journal of a replace ({exc}); remove "
+            f"{staging} to keep the dataset as it was, then rerun the ingest"
+        ) from None
+    problems = schema_problems(record, "dataset", f"{journal_path} record")
+    if problems:
+        raise DatasetError("; ".join(problems[:5]))
+    folder = path / SEQUENCES
+    for seq_id in moved:
+        move_in(staging / seq_id, folder / seq_id, staging / f"{OLD_PREFIX}{seq_id}")
+    for seq_id in sorted(set(removed) - set(moved)):
+        if (folder / seq_id).is_dir():
+            trash = staging / f"{OLD_PREFIX}{seq_id}"
+            remove_tree(trash)
+            os.rename(folder / seq_id, trash)
+    index = staging / INDEX_FILE
+    if index.is_file():
+        os.replace(index, path / INDEX_FILE)
+    _write_root_record(path, record)
+    consolidate(path)
+    journal_path.unlink()
+    remove_tree(staging)
+
+
+def _write_root_record(path: Path, record: dict[str, Any]) -> None:
+    with names_path(path / "zarr.json"):
+        root = zarr.open_group(LocalStore(path), mode="a", zarr_format=3)
+        root.attrs[ROOT_KEY] = record
 
 
 def _check_same_start(
@@ -372,7 +488,9 @@ class SequenceWriter:
         self._expected = expected_frames or 0
         self._cube_shape = owner.rig.radar.cube_shape
         check_cube_shape(self._cube_shape, f"rig for sequence {seq_id!r}")
-        self._tmp = owner.path / SEQUENCES / temp_name(seq_id, os.getpid())
+        folder = owner._staging or owner.path / SEQUENCES
+        self._tmp = folder / temp_name(seq_id, os.getpid())
+        self._final = folder / seq_id
         self._group: zarr.Group | None = None
         self._app: dict[str, ShardAppender] = {}
         self._extra: dict[str, str] | None = None
@@ -570,7 +688,7 @@ class SequenceWriter:
             raise DatasetError("sequence writer not entered")
         with names_path(self._tmp / "zarr.json"):
             group.update_attributes(record)
-        publish(self._tmp, self._owner.path / SEQUENCES / self.id, replace=False)
+        publish(self._tmp, self._final, replace=False)
         self._closed = True
         self._owner._open.discard(self.id)
 

@@ -1,7 +1,8 @@
 """Faults: ``rdbev ingest`` and ``rdbev labels`` killed with SIGKILL at random points,
-a full disk, a flipped byte in a stored chunk, and a reader opening the dataset while an
-ingest writes to it.  Nothing complete is lost, a rerun finishes the job with the same
-arrays as an uninterrupted run, and nothing half-written ever looks valid."""
+``ingest --append --replace`` killed at each step of its commit, a full disk, a flipped
+byte in a stored chunk, and a reader opening the dataset while an ingest writes to it.
+Nothing complete is lost, a rerun finishes the job with the same arrays as an
+uninterrupted run, and nothing half-written ever looks valid."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ import numpy as np
 import pytest
 
 from rdbev_data.errors import DatasetError, RdbevError
-from rdbev_data.store import DatasetCorruptError, open_dataset
+from rdbev_data.store import DatasetCorruptError, _fsops, open_dataset, validate_dataset
 
 RDBEV = [sys.executable, "-m", "rdbev_cli.main"]
 LOGS = ("a.mcap", "b.mcap", "c.mcap")
@@ -208,6 +209,170 @@ def test_sigkilled_labels_are_finished_by_a_rerun(reference, tmp_path) -> None:
     assert len(killed) >= 2, f"only {killed} were interrupted; the others finished first"
 
 
+# -- ingest --append --replace killed at each step of its commit -------------------------------
+
+# Run in a child: make the CALL-th call of MODULE.FUNCTION (whose first argument's name
+# starts with PREFIX, when one is given) end the process at once, like a SIGKILL, BEFORE or
+# AFTER it ran; then run the rdbev command line given after the five fields.
+_CRASHING = """
+import os, sys
+from pathlib import Path
+from rdbev_data.store import _fsops, _writer
+module, name, when, prefix, call = sys.argv[1:6]
+target = {"writer": _writer, "fsops": _fsops}[module]
+real = getattr(target, name)
+calls = []
+def crashing(*args, **kwargs):
+    if prefix and not Path(args[0]).name.startswith(prefix):
+        return real(*args, **kwargs)
+    calls.append(1)
+    if len(calls) == int(call) and when == "before":
+        os._exit(9)
+    result = real(*args, **kwargs)
+    if len(calls) == int(call):
+        os._exit(9)
+    return result
+setattr(target, name, crashing)
+from rdbev_cli.main import main
+sys.argv = ["rdbev", *sys.argv[6:]]
+main()
+"""
+
+# (the moment, where the child dies, whether `validate` passes there).  Between swapping
+# the first sequence and consolidating the new record the sequences on disk and the record
+# disagree on the replaced sequences' source (the data is the same): `validate` says so
+# until the next ingest into the dataset finishes the commit.
+_COMMIT_STEPS = [
+    ("replacements staged, no journal yet", ("writer", "write_json", "before", "", 1), True),
+    ("journal written, nothing swapped", ("writer", "move_in", "before", "", 1), True),
+    ("one of two sequences swapped", ("writer", "move_in", "after", "", 1), False),
+    ("swapped, its staging mark still in it", ("fsops", "exchange", "after", "", 1), False),
+    ("all swapped, old record", ("writer", "_write_root_record", "before", "", 1), False),
+    ("new record, stale metadata", ("writer", "consolidate", "before", "", 1), False),
+    (
+        "committed, staging folder left",
+        ("writer", "remove_tree", "before", ".tmp-replace-", 2),
+        True,
+    ),
+]
+
+
+@pytest.fixture(scope="module")
+def replace_base(inputs, tmp_path_factory) -> Path:
+    """A dataset of the first two logs, to replace them in."""
+    out = tmp_path_factory.mktemp("replace-base") / "base.zarr"
+    proc = _run(
+        [
+            "ingest",
+            *(str(inputs / n) for n in LOGS[:2]),
+            "-o",
+            str(out),
+            "--rig",
+            str(inputs / "rig.toml"),
+        ]
+    )
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("moment", "crash", "valid"), _COMMIT_STEPS, ids=[s[0] for s in _COMMIT_STEPS]
+)
+def test_replace_killed_at_each_step_keeps_whole_sequences_and_a_rerun_finishes(
+    inputs, replace_base, tmp_path, moment, crash, valid
+) -> None:
+    out = tmp_path / "ds.zarr"
+    shutil.copytree(replace_base, out)
+    old = {info.id: info.source for info in open_dataset(out).sequences()}
+    frames = {k: v for k, v in _arrays(out).items() if not k.startswith("index/")}
+    copies = _copies(inputs, tmp_path / "copy", LOGS[:2])
+    args = [
+        "ingest",
+        *copies,
+        "-o",
+        str(out),
+        "--rig",
+        str(inputs / "rig.toml"),
+        "--append",
+        "--replace",
+    ]
+    child = subprocess.run(
+        [sys.executable, "-c", _CRASHING, *(str(c) for c in crash), *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert child.returncode == 9, f"{moment}: the child did not die there: {child.stderr[-2000:]}"
+    new = dict(zip(sorted(old), copies, strict=True))
+    ds = open_dataset(out)
+    assert sorted(info.id for info in ds.sequences()) == sorted(old)
+    for seq_id in old:  # every sequence is there, whole: the old one or its replacement
+        assert _fsops.read_node_attrs(out / "sequences" / seq_id)["source"] in (
+            old[seq_id],
+            new[seq_id],
+        )
+    got = {k: v for k, v in _arrays(out).items() if not k.startswith("index/")}
+    _assert_same(got, frames)
+    problems = validate_dataset(out)
+    if valid:
+        assert problems == [], (moment, problems)
+    else:
+        assert problems and all(
+            "source" in p or "consolidated metadata is stale" in p for p in problems
+        ), (moment, problems)
+    proc = _run(args)
+    assert proc.returncode == 0, proc.stderr
+    assert hl.invoke(["validate", str(out)], expect=(0,))
+    assert {info.id: info.source for info in open_dataset(out).sequences()} == new
+    _assert_same({k: v for k, v in _arrays(out).items() if not k.startswith("index/")}, frames)
+    assert not [p.name for p in out.iterdir() if p.name.startswith((".tmp-", ".old-"))]
+
+
+def test_move_in_without_an_atomic_swap_is_finished_by_a_repeat(tmp_path, monkeypatch) -> None:
+    """Where the filesystem cannot swap two folders in one step, the old one is renamed
+    aside first; stopped right then, repeating the move finishes it."""
+    staged, final, trash = tmp_path / "staged", tmp_path / "final", tmp_path / "trash"
+    for folder, name in ((staged, "new"), (final, "old")):
+        folder.mkdir()
+        (folder / name).touch()
+    (staged / _fsops.STAGED_MARK).touch()
+    monkeypatch.setattr(_fsops, "exchange", lambda a, b: False)
+    real_rename = os.rename
+
+    def rename_once(src, dst):
+        monkeypatch.setattr(_fsops.os, "rename", _crash)
+        real_rename(src, dst)
+
+    def _crash(src, dst):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_fsops.os, "rename", rename_once)
+    with pytest.raises(KeyboardInterrupt):
+        _fsops.move_in(staged, final, trash)
+    assert not final.exists() and (trash / "old").exists()
+    monkeypatch.setattr(_fsops.os, "rename", real_rename)
+    _fsops.move_in(staged, final, trash)
+    assert sorted(p.name for p in final.iterdir()) == ["new"] and not staged.exists()
+    _fsops.move_in(staged, final, trash)  # once more: nothing left to do
+    assert sorted(p.name for p in final.iterdir()) == ["new"]
+
+
+def test_move_in_swaps_in_one_step_where_the_filesystem_can(tmp_path) -> None:
+    staged, final = tmp_path / "staged", tmp_path / "final"
+    for folder, name in ((staged, "new"), (final, "old")):
+        folder.mkdir()
+        (folder / name).touch()
+    (staged / _fsops.STAGED_MARK).touch()
+    if not _fsops.exchange(tmp_path / "staged", tmp_path / "final"):
+        pytest.skip("this filesystem cannot swap two folders in one step")
+    _fsops.exchange(tmp_path / "staged", tmp_path / "final")  # back as it was
+    _fsops.move_in(staged, final, tmp_path / "trash")
+    assert sorted(p.name for p in final.iterdir()) == ["new"]
+    assert sorted(p.name for p in staged.iterdir()) == ["old"]  # the old one, unmarked
+    assert not (tmp_path / "trash").exists()
+
+
 # -- a full disk ---------------------------------------------------------------------------------
 
 
@@ -308,7 +473,8 @@ def test_flipped_byte_in_the_points_fails_labels_in_one_line(reference, tmp_path
 # -- a reader while ingest writes ----------------------------------------------------------------
 
 
-def _read_everything(path: Path) -> tuple[str, ...]:
+def _read_everything(path: Path) -> tuple[tuple[str, str], ...]:
+    """(id, source) of every sequence, after reading each of its frames."""
     ds = open_dataset(path)
     ids = []
     for info in ds.sequences():
@@ -317,19 +483,34 @@ def _read_everything(path: Path) -> tuple[str, ...]:
         for k in range(seq.n_frames):
             seq.cube(k)
             seq.points(k)
-        ids.append(info.id)
+        ids.append((info.id, info.source))
     return tuple(ids)
 
 
+def _copies(inputs: Path, folder: Path, names: tuple[str, ...]) -> list[str]:
+    """The logs ``names`` (same SHA-256) under ``folder``: re-ingesting them replaces."""
+    folder.mkdir()
+    for name in names:
+        shutil.copyfile(inputs / name, folder / name)
+    return [str(folder / name) for name in names]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("mode", ["append", "rerun"])
+@pytest.mark.parametrize("mode", ["append", "rerun", "replace"])
 def test_reader_sees_old_or_new_complete_state_while_ingest_writes(
     inputs, reference, tmp_path, mode
 ) -> None:
+    """A reader opening the dataset again and again sees the old or the new complete
+    state; one opened before the run (``held``) keeps reading whole frames throughout."""
     ref, _ = reference
     ds_path = tmp_path / "live.zarr"
     rig = str(inputs / "rig.toml")
-    if mode == "append":
+    if mode == "replace":
+        first = ["ingest", str(inputs / LOGS[0]), "-o", str(ds_path), "--rig", rig]
+        assert _run(first).returncode == 0
+        copies = _copies(inputs, tmp_path / "copy", LOGS[:1])
+        args = ["ingest", *copies, "-o", str(ds_path), "--rig", rig, "--append", "--replace"]
+    elif mode == "append":
         first = ["ingest", str(inputs / LOGS[0]), "-o", str(ds_path), "--rig", rig]
         assert _run(first).returncode == 0
         args = [
@@ -345,13 +526,16 @@ def test_reader_sees_old_or_new_complete_state_while_ingest_writes(
         shutil.copytree(ref, ds_path)
         args = _ingest_args(inputs, ds_path)
     before = _read_everything(ds_path)
+    held = open_dataset(ds_path).sequence(before[0][0])
+    want = [held.cube(k) for k in range(held.n_frames)]
     proc = subprocess.Popen([*RDBEV, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    states: dict[tuple[str, ...], int] = {}
+    states: dict[tuple[tuple[str, str], ...], int] = {}
     failures: list[str] = []
     while proc.poll() is None:
         try:
             state = _read_everything(ds_path)
             states[state] = states.get(state, 0) + 1
+            np.testing.assert_array_equal(held.cube(len(want) - 1), want[-1])
         except (RdbevError, AssertionError) as exc:
             failures.append(f"{type(exc).__name__}: {exc}")
     _, err = proc.communicate()
@@ -360,7 +544,11 @@ def test_reader_sees_old_or_new_complete_state_while_ingest_writes(
     assert failures == [], failures[:3]
     assert set(states) <= {before, after}, states
     assert sum(states.values()) >= 3, "the reader hardly ran; the test proves nothing"
+    for k, cube in enumerate(want):
+        np.testing.assert_array_equal(held.cube(k), cube)
     if mode == "append":
         assert len(after) == 3 and len(before) == 1
+    if mode == "replace":
+        assert before == (("a-000", str(inputs / LOGS[0])),) and after == (("a-000", copies[0]),)
     with contextlib.suppress(FileNotFoundError):
         assert not [p for p in (ds_path / "sequences").iterdir() if p.name.startswith(".tmp-")]
