@@ -6,7 +6,8 @@ at a time, so memory stays flat however long the dataset) into
 writes a temporary group and renames it only when complete: an interrupted run never
 leaves labels that look complete.  The label record holds the full label
 configuration, the grid, the radar extrinsics and HFOV used, the toolkit and label
-algorithm versions, and the sequence's statistics.
+algorithm versions, and the sequence's statistics (handed to the store after the last
+frame, so they are published with the labels).
 
 Reruns are idempotent: a sequence whose complete labels were built with the same
 configuration is skipped; one built with another configuration is a
@@ -319,22 +320,24 @@ def _label_sequence(
             if progress is not None:
                 progress(seq_id, i + 1, reader.n_frames)
 
+    def finish() -> dict[str, Any]:
+        stats.cells = dict(zip(_STATE_NAMES, (int(v) for v in totals), strict=True))
+        counters = labeler.counters
+        stats.points = counters.points
+        stats.ground_points = counters.ground_points
+        stats.ignored_points = counters.ignored_points
+        stats.plane_fallbacks = counters.plane_fallbacks
+        return {"stats": stats.record()}
+
     record = {**label_record(grid, config, radar), "toolkit_version": __version__}
-    write_labels(location, seq_id, grid.key, states(), record, overwrite)
-    stats.cells = dict(zip(_STATE_NAMES, (int(v) for v in totals), strict=True))
-    counters = labeler.counters
-    stats.points = counters.points
-    stats.ground_points = counters.ground_points
-    stats.ignored_points = counters.ignored_points
-    stats.plane_fallbacks = counters.plane_fallbacks
-    _attach_stats(location, seq_id, grid.key, stats.record())
+    write_labels(location, seq_id, grid.key, states(), record, overwrite, finish=finish)
     stats.seconds = time.perf_counter() - started
     return stats
 
 
 def _restat(location: str, seq_id: str, key: str) -> SequenceLabelStats:
-    """Statistics of stored labels that lack them (a run stopped between writing the
-    labels and attaching their stats): counted from the states, point counts unknown."""
+    """Statistics of stored labels that lack them (written by ``write_labels`` without
+    ``stats``): counted from the states, point counts unknown."""
     from ..store import open_dataset
 
     reader = open_dataset(location).sequence(seq_id)
@@ -349,13 +352,8 @@ def _restat(location: str, seq_id: str, key: str) -> SequenceLabelStats:
 
 
 def _attach_stats(location: str, seq_id: str, key: str, stats: dict[str, Any]) -> None:
-    """Add ``stats`` to the complete label group's record.
-
-    The store's ``write_labels`` takes its record before the first frame, when the
-    statistics are not known yet; labelling twice to learn them first would double the
-    work, so they are added once the group is complete.  A run stopped in between
-    leaves complete, correct labels without ``stats``, which the next run fills in.
-    """
+    """Add ``stats`` to the record of a complete label group that has none (one
+    attribute write of its ``zarr.json``, which zarr makes atomic)."""
     import zarr
 
     group = zarr.open_group(

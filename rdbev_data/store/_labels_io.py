@@ -2,15 +2,16 @@
 
 Labels of one sequence at one resolution are written under
 ``sequences/<id>/labels/.tmp-<res>-<pid>`` and renamed to ``labels/<res>`` once all
-frames are in, so readers see complete label sets only.  Different sequences can be
-labelled by different processes at once.  Call :func:`consolidate` after a labelling
+frames are in, so readers see complete label sets only; attributes known only after
+the last frame (statistics) join the record before that rename.  Different sequences
+can be labelled by different processes at once.  Call :func:`consolidate` after a labelling
 run so remote readers (which use the consolidated metadata) see the new labels.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +56,8 @@ def write_labels(
     states: Iterable[np.ndarray],
     attrs: dict[str, Any],
     overwrite: bool = False,
+    *,
+    finish: Callable[[], dict[str, Any]] | None = None,
 ) -> None:
     """Write the label states of sequence ``seq_id`` at resolution ``res_key``.
 
@@ -62,8 +65,11 @@ def write_labels(
     ``attrs`` is the label record: it must hold ``grid`` (``GridSpec.to_dict()``, whose
     height and width give H and W and whose ``res_m`` formats to ``res_key``), and
     should hold ``label_config`` and ``stats``.  The store adds ``res``, ``n_frames``,
-    ``toolkit_version`` (unless given) and ``complete: true``.  Existing complete
-    labels are a :class:`LabelError` unless ``overwrite``.
+    ``toolkit_version`` (unless given) and ``complete: true``.  ``finish``, when given,
+    is called once every frame is written; the attributes it returns (such as
+    ``{"stats": ...}`` gathered while ``states`` was consumed) join the record before
+    the group is published, so they land with the labels or not at all.  Existing
+    complete labels are a :class:`LabelError` unless ``overwrite``.
     """
     root = local_path(location, "write labels into")
     parse_sequence_id(seq_id)
@@ -77,7 +83,8 @@ def write_labels(
     n_frames = seq_attrs.get("n_frames")
     if not isinstance(n_frames, int) or not 0 < n_frames <= LIMITS.frames_per_sequence:
         raise DatasetError(f"{seq_dir}: n_frames {n_frames!r} in the sequence record is invalid")
-    record = _label_record(attrs, key, n_frames, where=f"labels {key!r} of sequence {seq_id!r}")
+    where = f"labels {key!r} of sequence {seq_id!r}"
+    record = _label_record(attrs, key, n_frames, where=where)
     height, width = record["grid"]["height"], record["grid"]["width"]
     labels_dir = seq_dir / LABELS
     final = labels_dir / key
@@ -115,6 +122,8 @@ def write_labels(
                 f"labels {key!r} of sequence {seq_id!r}: {appender.rows} frames given, the sequence has {n_frames}"
             )
         appender.close()
+        if finish is not None:
+            record = _label_record({**attrs, **finish()}, key, n_frames, where=where)
         with names_path(tmp / "zarr.json"):
             group.update_attributes(record)
         publish(tmp, final, replace=True)

@@ -202,6 +202,8 @@ def test_sigkilled_labels_are_finished_by_a_rerun(reference, tmp_path) -> None:
         ):
             killed.append(what)
         assert open_dataset(out).sequences()  # the dataset stays readable throughout
+        for group in out.glob("sequences/*/labels/0.5"):  # published with their stats
+            assert "stats" in (_fsops.read_node_attrs(group) or {}), group
         proc = _run(["labels", str(out), "--res", "0.5"])
         assert proc.returncode == 0, proc.stderr
         assert hl.invoke(["validate", str(out)], expect=(0,))

@@ -15,7 +15,7 @@ from rdbev_data import __version__
 from rdbev_data.config import GridSpec, LabelConfig, RigConfig, SplitConfig, SyncConfig
 from rdbev_data.errors import ConfigError, DatasetNotFoundError, LabelError
 from rdbev_data.labels import LABEL_ALGORITHM, FrameLabeler, build_labels
-from rdbev_data.store import DatasetWriter, open_dataset
+from rdbev_data.store import DatasetWriter, _fsops, _labels_io, open_dataset, write_labels
 
 MakeDataset = Callable[..., Path]
 
@@ -141,13 +141,54 @@ def test_missing_stats_are_counted_again_from_the_labels(labels_dataset: MakeDat
     path = labels_dataset()
     first = build_labels(path, 0.5)
     group = zarr.open_group(path / "sequences" / "seq-a" / "labels" / "0.5", mode="r+")
-    group.attrs.pop("stats")  # as if the run stopped before the stats were attached
+    group.attrs.pop("stats")  # as if written by write_labels without stats
     again = build_labels(path, 0.5)
     assert again.sequences[0].cells == first.sequences[0].cells
     assert (
         open_dataset(path).sequence("seq-a").label_attrs("0.5")["stats"]["cells"]
         == first.sequences[0].cells
     )
+
+
+def test_stats_are_in_the_label_group_before_it_is_published(
+    labels_dataset: MakeDataset, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The store publishes a label group with its statistics in one rename, so no
+    moment (a kill included) leaves complete labels without them."""
+    path = labels_dataset()
+    published: list[dict] = []
+    real = _labels_io.publish
+
+    def checked(tmp: Path, final: Path, *, replace: bool) -> None:
+        published.append(_fsops.read_node_attrs(tmp) or {})
+        real(tmp, final, replace=replace)
+
+    monkeypatch.setattr(_labels_io, "publish", checked)
+    report = build_labels(path, 0.5)
+    assert len(published) == len(report.sequences) == 3
+    for attrs, seq in zip(published, report.sequences, strict=True):
+        assert attrs["complete"] is True and attrs["stats"] == seq.record()
+
+
+def _write_ones(path: Path, finish: Callable[[], dict]) -> None:
+    n = open_dataset(path).sequence("seq-a").n_frames
+    grid = GridSpec(0.5)
+    states = (np.ones(grid.shape, np.uint8) for _ in range(n))
+    write_labels(path, "seq-a", grid.key, states, {"grid": grid.to_dict()}, finish=finish)
+
+
+def test_write_labels_takes_late_attributes_after_the_last_frame(
+    labels_dataset: MakeDataset,
+) -> None:
+    path = labels_dataset()
+    _write_ones(path, lambda: {"stats": {"frames": 2}})
+    attrs = open_dataset(path).sequence("seq-a").label_attrs("0.5")
+    assert attrs["stats"] == {"frames": 2} and attrs["n_frames"] > 0
+    bad = labels_dataset("bad.zarr")
+    with pytest.raises(LabelError, match=r"labels '0.5' of sequence 'seq-a'.*stats.*object"):
+        _write_ones(bad, lambda: {"stats": "many"})
+    assert open_dataset(bad).sequence("seq-a").label_resolutions() == []
+    assert not list((bad / "sequences" / "seq-a").rglob(".tmp-*"))
 
 
 @pytest.mark.slow
