@@ -37,6 +37,12 @@ def _print_report(report: IngestReport) -> None:
             if gaps:
                 total = sum(g["missing_frames"] for g in gaps)
                 click.echo(f"    {sensor} gaps: {len(gaps)} ({total} frames missing)")
+        for src in rec.log.get("sources", []):
+            if src.get("truncated_at") is not None:
+                click.echo(
+                    f"    log cut short: reading {src['path']} stopped at byte "
+                    f"{src['truncated_at']} of {src['size_bytes']}"
+                )
         dec = rec.decode
         if dec.get("lidar_decode_errors") or dec.get("lidar_nonfinite_points"):
             click.echo(

@@ -154,3 +154,21 @@ def test_cut_logs_ingest_their_complete_part_or_fail_in_one_line(tmp_path, kind)
     codes = {code for _, code in outcomes}
     if kind in ("pcap", "pcapng", "mcap"):
         assert codes == {0, 1}, outcomes
+
+
+def test_the_human_ingest_report_says_where_a_cut_log_stopped(tmp_path) -> None:
+    log, cut_file = _build("mcap", tmp_path / "logs")
+    rig = hl.write_rig(tmp_path / "rig.toml")
+    data = cut_file.read_bytes()
+    where = _cut_copy(log, cut_file, (3 * len(data)) // 4 + 1, tmp_path / "cut")
+    args = ["ingest", str(where), "--rig", str(rig)]
+    report = json.loads(hl.invoke([*args, "-o", str(tmp_path / "a.zarr"), "--json", "-"]).stdout)
+    (src,) = report["recordings"][0]["log"]["sources"]
+    assert src["truncated_at"] is not None
+    human = hl.invoke([*args, "-o", str(tmp_path / "b.zarr")], expect=(0,)).stdout
+    assert (
+        f"    log cut short: reading {where} stopped at byte {src['truncated_at']} of "
+        f"{src['size_bytes']}\n"
+    ) in human
+    whole = hl.invoke(["ingest", str(log.path), "--rig", str(rig), "-o", str(tmp_path / "c.zarr")])
+    assert "cut short" not in whole.stdout
