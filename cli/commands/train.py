@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from rdbev_data.model import AMP_MODES, CHIRP_MODES, INPUT_NORMS, PRESETS, RD_ABLATIONS
+from rdbev_data.model import AMP_MODES, AUGMENTS, CHIRP_MODES, INPUT_NORMS, PRESETS, RD_ABLATIONS
 
 from .._common import echo_json, reports_errors
 
@@ -24,7 +24,14 @@ from .._common import echo_json, reports_errors
     "--input-norm",
     type=click.Choice(INPUT_NORMS),
     help="Input amplitude normalisation: rms (default, the paper: per RD cell over the "
-    "antennas) or frame (per frame and chirp, keeps cell strengths).",
+    "antennas), frame (per frame and chirp, keeps cell strengths) or log (per RD cell, "
+    "then scaled by the cell's log strength).",
+)
+@click.option(
+    "--augment",
+    type=click.Choice(AUGMENTS),
+    help="Training augmentation: none (default, the paper) or mirror (half the samples "
+    "mirrored left-right: conjugated RD cube, labels flipped).",
 )
 @click.option("--preset", type=click.Choice(list(PRESETS)), help="Model size (default: default).")
 @click.option("--epochs", type=click.IntRange(min=1), help="Epochs (default 50).")
@@ -73,6 +80,7 @@ def command(
     chirps: str | None,
     rd_ablation: str | None,
     input_norm: str | None,
+    augment: str | None,
     preset: str | None,
     epochs: int | None,
     batch_size: int | None,
@@ -115,6 +123,7 @@ def command(
         lr=lr,
         seed=seed,
         amp=amp,
+        augment=augment,
         device=device,
         workers=workers,
         resume=resume,

@@ -21,6 +21,7 @@ from ..errors import ModelError
 
 if TYPE_CHECKING:
     from ._ablation import apply_input_ablation
+    from ._augment import mirror_batch, mirror_check
     from ._checkpoint import (
         CHECKPOINT_NAME,
         Checkpoint,
@@ -31,6 +32,7 @@ if TYPE_CHECKING:
     )
     from ._config import (
         AMP_MODES,
+        AUGMENTS,
         CHIRP_MODES,
         INPUT_NORMS,
         PRESETS,
@@ -55,6 +57,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "AMP_MODES",
+    "AUGMENTS",
     "CHECKPOINT_NAME",
     "CHIRP_MODES",
     "INPUT_NORMS",
@@ -81,6 +84,8 @@ __all__ = [
     "labels_to_targets",
     "load_checkpoint",
     "masked_focal_loss",
+    "mirror_batch",
+    "mirror_check",
     "model_config",
     "normalize_rd",
     "predict",
@@ -99,6 +104,7 @@ _LOCATIONS: dict[str, tuple[str, bool]] = {
         n: ("_config", False)
         for n in (
             "AMP_MODES",
+            "AUGMENTS",
             "CHIRP_MODES",
             "INPUT_NORMS",
             "PRESETS",
@@ -111,6 +117,8 @@ _LOCATIONS: dict[str, tuple[str, bool]] = {
     },
     "StreamingAP": ("_metrics", False),
     "apply_input_ablation": ("_ablation", True),
+    "mirror_batch": ("_augment", True),
+    "mirror_check": ("_augment", True),
     **{
         n: ("_checkpoint", True)
         for n in (

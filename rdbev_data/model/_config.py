@@ -17,6 +17,7 @@ from ..errors import ModelError
 
 __all__ = [
     "AMP_MODES",
+    "AUGMENTS",
     "CHIRP_MODES",
     "INPUT_NORMS",
     "PRESETS",
@@ -29,8 +30,11 @@ __all__ = [
 
 CHIRP_MODES = ("A", "B", "AB")
 RD_ABLATIONS = ("none", "doppler", "range")
-INPUT_NORMS = ("rms", "frame")
+INPUT_NORMS = ("rms", "frame", "log")
 AMP_MODES = ("auto", "none", "bf16", "fp16")
+# Training-time augmentation (see ._augment): "mirror" = the lateral mirror, each sample
+# with probability 1/2.
+AUGMENTS = ("none", "mirror")
 
 # Channel widths per preset.  "default" gives about 3.2M trainable parameters (the
 # paper's model size, pinned by a test); "tiny" about 0.1M, to train on a CPU in minutes.
@@ -76,7 +80,9 @@ class ModelConfig:
     back).  ``input_norm``: "rms" (the paper: each RD cell divided by its RMS amplitude
     across receive antennas, which keeps phases and relative amplitudes across antennas
     but removes the cell's strength) or "frame" (each chirp of a frame divided by its RMS
-    over all cells and antennas, which keeps the relative strength of cells as well).
+    over all cells and antennas, which keeps the relative strength of cells as well) or
+    "log" (the paper's per-cell form, then each cell scaled by the log of its strength
+    against the chirp's mean: phases as with "rms", strength on a compressed scale).
     ``n_chirps, n_rx, n_range, n_doppler`` give the stored cube shape the model
     reads; ``grid`` the BEV grid it writes (``grid.shape`` = output (H, W)).
     """
@@ -201,7 +207,9 @@ class TrainConfig:
     ``lr`` to 0 over ``epochs`` epochs, ``batch_size`` frames per step, masked sigmoid
     focal loss with ``focal_alpha`` and ``focal_gamma``.  ``seed`` fixes weight init,
     shuffling and loader workers.  ``amp``: "auto" (bf16 where CUDA supports it, else
-    fp16; nothing on CPU), "none", "bf16" or "fp16" (CUDA only).
+    fp16; nothing on CPU), "none", "bf16" or "fp16" (CUDA only).  ``augment``: "none"
+    (the paper) or "mirror" (each training sample mirrored about the forward axis with
+    probability 1/2: conjugated RD cube, labels flipped in y; see ``._augment``).
     """
 
     epochs: int = 50
@@ -213,6 +221,7 @@ class TrainConfig:
     seed: int = 0
     amp: str = "auto"
     grad_clip: float | None = None
+    augment: str = "none"
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -228,6 +237,7 @@ class TrainConfig:
         if self.focal_gamma < 0:
             raise ModelError(f"focal_gamma = {self.focal_gamma!r} must be >= 0")
         _choice("amp", self.amp, AMP_MODES)
+        _choice("augment", self.augment, AUGMENTS)
         if self.grad_clip is not None and not self.grad_clip > 0:
             raise ModelError(f"grad_clip = {self.grad_clip!r} must be > 0 or None")
 

@@ -5,7 +5,9 @@ tensor (2 chirps, 2 n_rx, R, D), channels ``[re rx0..rx7, im rx0..rx7]`` per chi
 
 1. input ablations (:func:`~._ablation.apply_input_ablation`);
 2. per RD cell and chirp: ``x / (sqrt(mean_rx(re^2 + im^2)) + eps)`` (the paper;
-   ``input_norm="frame"`` divides by the RMS over the whole chirp instead);
+   ``input_norm="frame"`` divides by the RMS over the whole chirp instead, ``"log"``
+   keeps the paper's form and scales each cell by its log strength, see
+   :func:`normalize_rd`);
 3. a 1x1 Rx->K mixing conv, the same weights for both chirps;
 4. a per-chirp feature extractor (two 3x3 convs), shared by both chirps;
 5. concatenation of the two chirps + 1x1 fusion conv;
@@ -47,15 +49,26 @@ def normalize_rd(
     """Normalise the input amplitude.
 
     ``x``: (B, chirp, 2 n_rx, R, D) with channels ``[re 0..n_rx-1, im 0..n_rx-1]``.
-    ``mode="rms"`` (the paper): ``x / (sqrt(mean_rx(re^2 + im^2)) + eps)`` per RD cell and
-    chirp (an all-zero cell stays zero).  ``mode="frame"``: the same with the mean taken
-    over the antennas and every RD cell of the chirp, one divisor per (frame, chirp).
+
+    - ``mode="rms"`` (the paper): ``x / (sqrt(mean_rx(re^2 + im^2)) + eps)`` per RD cell
+      and chirp (an all-zero cell stays zero).
+    - ``mode="frame"``: the same with the mean taken over the antennas and every RD cell
+      of the chirp, one divisor per (frame, chirp).
+    - ``mode="log"``: the paper's per-cell normalisation, then each cell scaled by
+      ``log1p(a / a_frame)``, its RMS amplitude ``a`` against the chirp's mean cell
+      amplitude: the inter-antenna phases stay exactly as with "rms" and the cell keeps
+      its strength on a log scale (noise about 0.7, a target 40 dB up about 4.6).
     """
     re, im = x[:, :, :n_rx], x[:, :, n_rx:]
     power = re * re + im * im
-    dims = (2,) if mode == "rms" else (2, 3, 4)
-    rms = power.mean(dim=dims, keepdim=True).sqrt()
-    return x / (rms + eps)
+    if mode == "frame":
+        return x / (power.mean(dim=(2, 3, 4), keepdim=True).sqrt() + eps)
+    rms = power.mean(dim=2, keepdim=True).sqrt()
+    unit = x / (rms + eps)
+    if mode == "rms":
+        return unit
+    level = rms.mean(dim=(3, 4), keepdim=True)
+    return unit * torch.log1p(rms / (level + eps))
 
 
 def _groups(channels: int) -> int:

@@ -26,6 +26,7 @@ from torch.utils.data import DataLoader, RandomSampler
 
 from .. import __version__
 from ..errors import ModelError
+from ._augment import mirror_batch, mirror_check
 from ._checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
 from ._config import TrainConfig, model_config
 from ._data import EmptySplitError, RdBevFrames, batch_loader
@@ -185,6 +186,7 @@ def train(
     lr: float | None = None,
     seed: int | None = None,
     amp: str | None = None,
+    augment: str | None = None,
     config: TrainConfig | None = None,
     device: str = "auto",
     workers: int = 0,
@@ -197,7 +199,7 @@ def train(
     Unset options take the paper's defaults (0.5 m, preset "default", chirps "AB", no RD
     ablation, per-cell "rms" input normalisation, :class:`TrainConfig`), or with ``resume=True`` the run's own settings,
     which any option given must then match.  ``config`` is a base :class:`TrainConfig`
-    that ``epochs``, ``batch_size``, ``lr``, ``seed`` and ``amp`` override.
+    that ``epochs``, ``batch_size``, ``lr``, ``seed``, ``amp`` and ``augment`` override.
     Validation uses the "val" split when it has frames (else val_ap is None).
     """
     run_dir = Path(run_dir)
@@ -230,7 +232,14 @@ def train(
         "rd_ablation": rd_ablation,
         "input_norm": input_norm,
     }
-    given_train = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "seed": seed, "amp": amp}
+    given_train = {
+        "epochs": epochs,
+        "batch_size": batch_size,
+        "lr": lr,
+        "seed": seed,
+        "amp": amp,
+        "augment": augment,
+    }
     settings, tcfg = _resolve_settings(resume_from, given_model, given_train, config)
     dev = resolve_device(device)
     amp_dtype = resolve_amp(tcfg.amp, dev)
@@ -260,6 +269,13 @@ def train(
     )
     if ckpt is not None and ckpt.model_config != mcfg:
         raise ModelError(f"{ckpt_file}: its model config differs from this dataset's input shape")
+    if tcfg.augment == "mirror":
+        why = mirror_check(train_set.rig, mcfg.grid)
+        if why is not None:
+            raise ModelError(
+                f"{dataset}: --augment mirror needs a radar looking straight ahead from the "
+                f"centre line of a symmetric grid, but {why}; train with --augment none"
+            )
 
     _seed_everything(tcfg.seed)
     model = build_model(mcfg).to(dev)
@@ -286,6 +302,7 @@ def train(
 
     run_dir.mkdir(parents=True, exist_ok=True)
     shuffle_gen = torch.Generator()
+    augment_gen = torch.Generator()
     train_loader = _loader(
         train_set,
         tcfg.batch_size,
@@ -311,10 +328,13 @@ def train(
         for epoch in range(start_epoch, tcfg.epochs):
             t0 = time.perf_counter()
             shuffle_gen.manual_seed(_epoch_seed(tcfg.seed, epoch))
+            augment_gen.manual_seed(_epoch_seed(tcfg.seed + 1, epoch))
             bar.start(f"epoch {epoch + 1}/{tcfg.epochs}", steps_per_epoch)
             model.train()
             losses = []
             for batch in train_loader:
+                if tcfg.augment == "mirror":
+                    batch = _mirrored(batch, augment_gen, mcfg.n_rx)
                 loss = _train_step(model, batch, optimizer, scaler, tcfg, dev, amp_dtype)
                 if not math.isfinite(loss):
                     raise ModelError(
@@ -384,6 +404,16 @@ def _optional_split(
         return RdBevFrames(dataset, split, res_m, storage_options=storage_options)
     except EmptySplitError:
         return None
+
+
+def _mirrored(
+    batch: dict[str, torch.Tensor], gen: torch.Generator, n_rx: int
+) -> dict[str, torch.Tensor]:
+    """The batch with each sample mirrored (see ._augment) with probability 1/2."""
+    flip = torch.rand(batch["rd"].shape[0], generator=gen) < 0.5
+    labels = {k: v for k, v in batch.items() if k != "rd"}
+    x, labels = mirror_batch(batch["rd"], labels, flip, n_rx)
+    return {"rd": x, **labels}
 
 
 def _train_step(

@@ -93,6 +93,25 @@ def test_normalize_rd_frame_mode_keeps_cell_strengths() -> None:
     assert torch.count_nonzero(normalize_rd(torch.zeros(1, 2, 16, 3, 3), 8, mode="frame")) == 0
 
 
+def test_normalize_rd_log_mode_keeps_phases_and_log_strength() -> None:
+    g = torch.Generator().manual_seed(3)
+    x = torch.randn(2, 2, 16, 6, 5, generator=g)
+    x[0, 0, :, 2, 3] *= 100.0  # one strong cell
+    y = normalize_rd(x, 8, mode="log")
+    unit = normalize_rd(x, 8, mode="rms")
+    # per cell a positive multiple of the paper's form: phases across rx unchanged
+    scale = y / unit
+    assert torch.allclose(scale, scale[:, :, :1].expand_as(scale), rtol=1e-4)
+    power = x[:, :, :8] ** 2 + x[:, :, 8:] ** 2
+    rms = power.mean(2, keepdim=True).sqrt()
+    expected = torch.log1p(rms / rms.mean(dim=(3, 4), keepdim=True))
+    assert torch.allclose(scale[:, :, :1], expected, rtol=1e-4)
+    # the strong cell stands out; the overall scale of the input does not matter
+    assert scale[0, 0, 0, 2, 3] > 3 * scale[0, 0, 0].median()
+    assert torch.allclose(normalize_rd(x * 1000, 8, mode="log"), y, atol=1e-4)
+    assert torch.count_nonzero(normalize_rd(torch.zeros(1, 2, 16, 3, 3), 8, mode="log")) == 0
+
+
 def _rand_input() -> torch.Tensor:
     torch.manual_seed(1)
     return torch.randn(2, 2, 16, 6, 5)

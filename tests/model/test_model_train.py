@@ -79,10 +79,11 @@ def _interrupt_after_first_epoch(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(train_module, "_write_json", write_then_stop)
 
 
+@pytest.mark.parametrize("augment", ["none", "mirror"])
 def test_train_save_resume_equals_uninterrupted(
-    dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, augment: str
 ) -> None:
-    straight = train(dataset, tmp_path / "straight", epochs=2, seed=3, **FAST)
+    straight = train(dataset, tmp_path / "straight", epochs=2, seed=3, augment=augment, **FAST)
     assert straight.epochs_done == 2 and straight.start_epoch == 0
     history = json.loads((tmp_path / "straight" / "history.json").read_text())
     assert [h["epoch"] for h in history["epochs"]] == [1, 2]
@@ -92,8 +93,9 @@ def test_train_save_resume_equals_uninterrupted(
     with monkeypatch.context() as m:
         _interrupt_after_first_epoch(m)
         with pytest.raises(KeyboardInterrupt):
-            train(dataset, tmp_path / "resumed", epochs=2, seed=3, **FAST)
+            train(dataset, tmp_path / "resumed", epochs=2, seed=3, augment=augment, **FAST)
     assert load_checkpoint(tmp_path / "resumed").epoch == 1
+    assert load_checkpoint(tmp_path / "resumed").train_config.augment == augment
     resumed = train(dataset, tmp_path / "resumed", resume=True, **FAST)
     assert resumed.start_epoch == 1 and [h["epoch"] for h in resumed.history] == [1, 2]
     a = load_checkpoint(tmp_path / "straight").data
@@ -105,6 +107,20 @@ def test_train_save_resume_equals_uninterrupted(
     # a finished run resumes to a no-op
     again = train(dataset, tmp_path / "resumed", resume=True, **FAST)
     assert again.start_epoch == 2 and again.epochs_done == 2
+
+
+def test_mirror_changes_training_and_is_refused_on_an_offset_rig(
+    dataset: Path, tmp_path: Path
+) -> None:
+    plain = train(dataset, tmp_path / "plain", epochs=1, seed=1, **FAST)
+    mirrored = train(dataset, tmp_path / "mirror", epochs=1, seed=1, augment="mirror", **FAST)
+    assert plain.history[0]["train_loss"] != mirrored.history[0]["train_loss"]
+    rig = small_rig()
+    offset = replace(rig, radar=replace(rig.radar, y_m=0.8))
+    other = make_dataset(tmp_path / "offset.zarr", rig=offset)
+    with pytest.raises(ModelError, match="off the centre line.*--augment none"):
+        train(other, tmp_path / "refused", epochs=1, augment="mirror", **FAST)
+    assert not (tmp_path / "refused" / "checkpoint.pt").exists()
 
 
 def straight_ckpt_id(run: Path) -> str:
