@@ -21,6 +21,7 @@ __all__ = [
     "SourceError",
     "UnsupportedFormatError",
     "ValidationError",
+    "WorkerError",
 ]
 
 
@@ -62,6 +63,10 @@ class ValidationError(DatasetError):
 
 class LabelError(RdbevError):
     """Label generation failed or labels are missing."""
+
+
+class WorkerError(RdbevError, RuntimeError):
+    """A worker process of a parallel run died mid-task (killed, out of memory)."""
 
 
 class EvalError(RdbevError, ValueError):

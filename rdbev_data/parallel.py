@@ -7,7 +7,9 @@ coordinator) owns the root record, the index and consolidation.
 
 - ``workers=1`` and no scheduler: serial, in this process.
 - ``workers=N``: a local process pool (spawned processes, so numba and zarr state is
-  never shared through fork).
+  never shared through fork).  A worker process that dies (killed, out of memory)
+  breaks the pool: the run stops with a :class:`WorkerError`; tasks write under
+  temporary names, so nothing half-written is visible and a rerun finishes the job.
 - ``scheduler="tcp://HOST:PORT"`` or the ``DASK_SCHEDULER_ADDRESS`` setting: a Dask
   distributed cluster (the ``dask`` extra).  A task lost with a killed worker is
   retried by Dask; tasks are written so a retry replaces a half-written temporary
@@ -25,10 +27,11 @@ import socket
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from typing import Any, Protocol
 
-from .errors import ConfigError
+from .errors import ConfigError, WorkerError
 
 __all__ = ["DaskExecutor", "Executor", "ProcessExecutor", "SerialExecutor", "make_executor"]
 
@@ -63,9 +66,17 @@ class ProcessExecutor:
         self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
 
     def map(self, fn: Callable[..., Any], args: Sequence[tuple[Any, ...]]) -> Iterator[Any]:
-        futures = [self._pool.submit(fn, *a) for a in args]
-        for fut in futures:
-            yield fut.result()
+        try:
+            futures = [self._pool.submit(fn, *a) for a in args]
+            for fut in futures:
+                yield fut.result()
+        except BrokenProcessPool:
+            # The pool ends every worker once one dies, so no task of this run goes on.
+            raise WorkerError(
+                f"a worker process of {self.name} died mid-task (likely out of memory or "
+                "killed); nothing half-written is visible: rerun the same command to finish "
+                "the job, with fewer --workers if memory is short"
+            ) from None
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -45,3 +46,9 @@ def write_result(out_dir: str, task: int, delay_s: float) -> dict[str, int]:
     tmp.write_text(json.dumps({"task": task, "pid": pid, "square": task * task}), "utf-8")
     os.replace(tmp, out / f"result-{task}.json")
     return {"task": task, "pid": pid}
+
+
+def kill_self(value: int) -> int:
+    """Die the way an out-of-memory kill ends a worker: SIGKILL, no cleanup."""
+    os.kill(os.getpid(), signal.SIGKILL)
+    return value

@@ -1,6 +1,7 @@
 """`rdbev_data.parallel`: serial, process pool and a real Dask cluster give the same
-results in submission order; a worker killed mid-task loses nothing; `make_executor`
-picks the executor and refuses bad settings with one clear error."""
+results in submission order; a worker killed mid-task loses nothing (Dask retries it,
+a process pool stops with one clear error); `make_executor` picks the executor and
+refuses bad settings with one clear error."""
 
 from __future__ import annotations
 
@@ -16,9 +17,9 @@ from pathlib import Path
 
 import pytest
 from parallel_cluster import DaskCluster
-from parallel_tasks import digest, fail_on, pid_after, write_result
+from parallel_tasks import digest, fail_on, kill_self, pid_after, write_result
 
-from rdbev_data.errors import ConfigError
+from rdbev_data.errors import ConfigError, RdbevError, WorkerError
 from rdbev_data.parallel import (
     DaskExecutor,
     Executor,
@@ -60,6 +61,25 @@ def test_task_errors_propagate(executors: list[Executor], workers: int) -> None:
     assert next(results) == 10
     with pytest.raises(ValueError, match="task 2 refuses to run"):
         next(results)
+
+
+@pytest.mark.timeout(120)
+def test_dead_pool_worker_is_one_clear_error(executors: list[Executor]) -> None:
+    """A worker process killed mid-task (as the OOM killer does) breaks the pool; that
+    is a :class:`WorkerError` (one CLI line), not a BrokenProcessPool traceback."""
+    pool = make_executor(2)
+    executors.append(pool)
+    message = (
+        r"a worker process of processes\(2\) died mid-task \(likely out of memory or killed\); "
+        r"nothing half-written is visible: rerun the same command to finish the job"
+    )
+    with pytest.raises(WorkerError, match=message) as caught:
+        list(pool.map(kill_self, [(1,), (2,)]))
+    assert isinstance(caught.value, RdbevError) and isinstance(caught.value, RuntimeError)
+    assert caught.value.__cause__ is None and caught.value.__suppress_context__
+    # The broken pool refuses new work with the same error, not a traceback.
+    with pytest.raises(WorkerError, match=message):
+        list(pool.map(digest, DIGEST_ARGS[:1]))
 
 
 @pytest.mark.parametrize("workers", [0, -1, 1.5, True, "2"])
