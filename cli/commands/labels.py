@@ -34,10 +34,13 @@ from .._common import echo_json, reports_errors
 )
 @click.option(
     "--workers",
-    type=click.IntRange(min=1),
+    type=int,
     default=1,
     show_default=True,
-    help="Processes (one sequence each).",
+    help="Local processes (one sequence each).",
+)
+@click.option(
+    "--scheduler", help="Dask scheduler address tcp://HOST:PORT (or set DASK_SCHEDULER_ADDRESS)."
 )
 @click.option("--overwrite", is_flag=True, help="Rebuild labels that exist at this resolution.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
@@ -50,6 +53,7 @@ def command(
     bin_deg: float | None,
     occluded_occupied_observed: bool | None,
     workers: int,
+    scheduler: str | None,
     overwrite: bool,
     as_json: bool,
 ) -> None:
@@ -65,6 +69,7 @@ def command(
     Examples:
       rdbev labels drive.zarr --res 0.35
       rdbev labels drive.zarr --res 0.5 --ground plane --workers 4 --overwrite --json
+      rdbev labels drive.zarr --res 0.35 --scheduler tcp://10.0.0.5:8786
     """
     overrides: dict[str, Any] = {
         key: value
@@ -98,6 +103,7 @@ def command(
             res,
             config_overrides=overrides,
             workers=workers,
+            scheduler=scheduler,
             overwrite=overwrite,
             progress=progress,
         )

@@ -12,13 +12,15 @@ frame, so they are published with the labels).
 Reruns are idempotent: a sequence whose complete labels were built with the same
 configuration is skipped; one built with another configuration is a
 :class:`LabelError` unless ``overwrite``.  Several resolutions live side by side.
-With ``workers > 1`` sequences are labelled in a process pool, each task owning one
-sequence's label group; the result is identical to a serial run.
+With ``workers > 1`` sequences are labelled in a process pool, or on the Dask cluster
+at ``scheduler`` (:mod:`rdbev_data.parallel`), each task owning one sequence's label
+group; the result is identical to a serial run.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -205,6 +207,7 @@ def build_labels(
     label_cfg: LabelConfig | None = None,
     config_overrides: dict[str, Any] | None = None,
     workers: int = 1,
+    scheduler: str | None = None,
     overwrite: bool = False,
     progress: ProgressFn | None = None,
 ) -> LabelsReport:
@@ -212,7 +215,9 @@ def build_labels(
 
     ``label_cfg`` defaults to the dataset rig's ``[labels]`` section;
     ``config_overrides`` replaces single fields of it (``{"ground": "plane"}``).  The
-    radar extrinsics and HFOV come from the dataset's rig.  Raises
+    radar extrinsics and HFOV come from the dataset's rig.  Sequences are labelled by
+    ``workers`` local processes or the Dask cluster at ``scheduler`` (or
+    ``DASK_SCHEDULER_ADDRESS``), one task each.  Raises
     :class:`~rdbev_data.errors.DatasetNotFoundError` when there is no dataset,
     :class:`LabelError` when it has no frames or holds labels at this resolution built
     with another configuration (unless ``overwrite``).
@@ -243,6 +248,8 @@ def build_labels(
     wanted = label_record(grid, config, radar)
     key = grid.key
     local = str(location)
+    if "://" not in local:  # tasks in other processes (Dask workers) have another cwd
+        local = os.path.abspath(local)
     todo: list[str] = []
     done: list[SequenceLabelStats] = []
     restated = False
@@ -268,7 +275,7 @@ def build_labels(
             todo.append(info.id)
     results: list[SequenceLabelStats] = []
     if todo:
-        executor = make_executor(min(workers, len(todo)))
+        executor = make_executor(min(workers, len(todo)), scheduler)
         try:
             tasks = [(local, seq_id, grid, config, radar, overwrite) for seq_id in todo]
             if executor.name == "serial":

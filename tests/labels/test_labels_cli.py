@@ -74,4 +74,7 @@ def test_labels_cli_help_and_bad_input(tmp_path: Path) -> None:
     assert result.output.startswith("error: ") and result.output.count("\n") == 1
     assert _run(str(tmp_path), "--res", "0.5", "--ground", "lidar").exit_code == 2
     assert _run(str(tmp_path)).exit_code == 2  # --res is required
-    assert _run(str(tmp_path), "--res", "0.5", "--workers", "0").exit_code == 2
+    # --workers is checked by the library: one error line, not a usage error (the
+    # missing dataset is reported first here; tests/parallel checks the --workers line).
+    result = _run(str(tmp_path), "--res", "0.5", "--workers", "0")
+    assert result.exit_code == 1 and result.output.count("\n") == 1

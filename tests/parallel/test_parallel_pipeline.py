@@ -1,25 +1,37 @@
-"""ingest and labels through a real Dask cluster equal a serial run."""
+"""ingest and labels through a real Dask cluster (library and CLI) equal a serial run;
+a local worker killed mid-sequence stops the run with one clear error, leaves nothing
+half-written visible, and rerunning the same call finishes the job."""
 
 from __future__ import annotations
 
+import json
+import os
+import signal
 import sys
+import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ingest"))
 
 from ingest_logs import small_rig, write_log  # noqa: E402
+from rdbev_cli.main import cli  # noqa: E402
 
+from rdbev_data.errors import WorkerError  # noqa: E402
 from rdbev_data.ingest import IngestOptions, ingest  # noqa: E402
 from rdbev_data.labels import build_labels  # noqa: E402
 from rdbev_data.store import open_dataset, validate_dataset  # noqa: E402
 
 
-def _content(path: Path) -> dict[str, object]:
+def _content(path: Path) -> dict[str, Any]:
     ds = open_dataset(path)
-    out: dict[str, object] = {"index": ds.index().to_pylist()}
+    out: dict[str, Any] = {"index": ds.index().to_pylist()}
     for info in ds.sequences():
         seq = ds.sequence(info.id)
         out[f"{info.id}/split"] = info.split
@@ -30,10 +42,32 @@ def _content(path: Path) -> dict[str, object]:
     return out
 
 
+def _assert_same(a: dict[str, Any], b: dict[str, Any]) -> None:
+    """Equal array by array and record by record; label ``seconds`` are timings."""
+    assert a.keys() == b.keys()
+    for key, value in a.items():
+        if key.endswith(("/cube", "/labels")):
+            np.testing.assert_array_equal(value, b[key], err_msg=key)
+        elif key.endswith("/points"):
+            for x, y in zip(value, b[key], strict=True):
+                np.testing.assert_array_equal(x, y, err_msg=key)
+        elif key.endswith("/stats"):
+            drop = {"seconds"}
+            assert {k: v for k, v in value.items() if k not in drop} == {
+                k: v for k, v in b[key].items() if k not in drop
+            }, key
+        else:
+            assert value == b[key], key
+
+
+def _logs(folder: Path, n: int = 3) -> list[Path]:
+    return [write_log(folder / f"d{i}.mcap", "mcap", seconds=1.0, seed=i).path for i in range(n)]
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_ingest_and_labels_on_dask_equal_serial(tmp_path, dask_cluster, monkeypatch) -> None:
-    logs = [write_log(tmp_path / f"d{i}.mcap", "mcap", seconds=1.0, seed=i).path for i in range(3)]
+    logs = _logs(tmp_path)
     serial, dask = tmp_path / "serial.zarr", tmp_path / "dask.zarr"
     ingest(logs, serial, IngestOptions(rig=small_rig()))
     build_labels(serial, 2.0)
@@ -43,20 +77,123 @@ def test_ingest_and_labels_on_dask_equal_serial(tmp_path, dask_cluster, monkeypa
     build_labels(dask, 2.0)
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS")
     assert validate_dataset(dask) == []
-    a, b = _content(serial), _content(dask)
-    assert a.keys() == b.keys()
-    for key, value in a.items():
-        if key.endswith(("/cube", "/labels")):
-            np.testing.assert_array_equal(value, b[key])
-        elif key.endswith("/points"):
-            for x, y in zip(value, b[key], strict=True):  # type: ignore[call-overload]
-                np.testing.assert_array_equal(x, y)
-        elif key.endswith("/stats"):
-            drop = {"seconds"}
-            assert {k: v for k, v in value.items() if k not in drop} == {  # type: ignore[union-attr]
-                k: v
-                for k, v in b[key].items()
-                if k not in drop  # type: ignore[union-attr]
-            }
-        else:
-            assert value == b[key], key
+    _assert_same(_content(serial), _content(dask))
+
+
+def _one_error_line(result: Any) -> str:
+    assert result.exit_code == 1, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    assert "Traceback" not in result.output
+    return str(lines[0])
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_labels_cli_on_dask_equals_serial(tmp_path, dask_cluster, monkeypatch) -> None:
+    """``rdbev labels --scheduler``, given a path relative to a working folder the Dask
+    workers do not share (tasks must get it absolute)."""
+    logs = _logs(tmp_path)
+    serial, dask = tmp_path / "serial.zarr", tmp_path / "work" / "dask.zarr"
+    ingest(logs, serial, IngestOptions(rig=small_rig()))
+    ingest(logs, dask, IngestOptions(rig=small_rig()))
+    build_labels(serial, 2.0)
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    monkeypatch.chdir(dask.parent)
+    runner = CliRunner()
+    args = ["labels", dask.name, "--res", "2.0"]
+    result = runner.invoke(cli, [*args, "--scheduler", dask_cluster.address, "--json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["sequences_labelled"] == 3 and data["sequences_skipped"] == 0
+    assert validate_dataset(dask) == []
+    _assert_same(_content(serial), _content(dask))
+    line = _one_error_line(runner.invoke(cli, [*args, "--workers", "0"]))
+    assert line == "error: --workers 0 must be an integer >= 1"
+    line = _one_error_line(runner.invoke(cli, [*args, "--overwrite", "--scheduler", "nonsense"]))
+    assert "--scheduler 'nonsense' is not a Dask scheduler address" in line
+
+
+def _our_child(pid: int) -> bool:
+    """Whether ``pid`` is a process this test process started (a pool worker)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    return f"PPid:\t{os.getpid()}\n" in status
+
+
+def _kill_first_writer(
+    pattern: Callable[[], list[Path]], killed: dict[str, int], stop: threading.Event
+) -> None:
+    """SIGKILL the pool worker named by the first temporary group (``.tmp-<name>-<pid>``)
+    that ``pattern`` finds, i.e. one caught writing a sequence."""
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not stop.is_set():
+        try:
+            found = pattern()
+        except OSError:  # a folder renamed into place while it was listed
+            found = []
+        for tmp in found:
+            pid = int(tmp.name.rsplit("-", 1)[1])
+            if pid != os.getpid() and _our_child(pid):
+                os.kill(pid, signal.SIGKILL)
+                killed["pid"] = pid
+                return
+        time.sleep(0.005)
+
+
+def _run_with_a_kill(pattern: Callable[[], list[Path]], run: Callable[[], object]) -> None:
+    killed: dict[str, int] = {}
+    stop = threading.Event()
+    killer = threading.Thread(target=_kill_first_writer, args=(pattern, killed, stop), daemon=True)
+    killer.start()
+    try:
+        with pytest.raises(WorkerError, match=r"worker process of processes\(2\) died mid-task"):
+            run()
+    finally:
+        stop.set()
+        killer.join(timeout=10)
+    assert killed, "no worker was caught writing a sequence"
+
+
+def _temporaries(path: Path) -> list[str]:
+    return sorted(p.name for p in path.rglob(".tmp-*")) + sorted(
+        p.name for p in path.rglob(".old-*")
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_killed_pool_worker_then_rerun_equals_serial(tmp_path: Path) -> None:
+    logs = _logs(tmp_path, n=4)
+    serial, local = tmp_path / "serial.zarr", tmp_path / "local.zarr"
+    ingest(logs, serial, IngestOptions(rig=small_rig()))
+    build_labels(serial, 2.0)
+    options = IngestOptions(rig=small_rig(), workers=2)
+    sequences = local / "sequences"
+
+    _run_with_a_kill(lambda: sorted(sequences.glob(".tmp-*")), lambda: ingest(logs, local, options))
+    visible = (
+        [p for p in sequences.iterdir() if not p.name.startswith(".")] if sequences.is_dir() else []
+    )
+    for folder in visible:  # only complete sequences are visible
+        if folder.name != "zarr.json":
+            record = json.loads((folder / "zarr.json").read_text())["attributes"]
+            assert record.get("complete") is True, folder.name
+    ingest(logs, local, options)  # the same call again finishes the job
+    assert _temporaries(local) == []
+
+    _run_with_a_kill(
+        lambda: sorted(sequences.glob("*/labels/.tmp-*")),
+        lambda: build_labels(local, 2.0, workers=2),
+    )
+    ds = open_dataset(local)
+    for info in ds.sequences():  # labels are there complete or not at all
+        seq = ds.sequence(info.id)
+        if "2.0" in seq.label_resolutions():
+            assert seq.label_attrs("2.0")["complete"] is True
+    build_labels(local, 2.0, workers=2)
+    assert _temporaries(local) == []
+    assert validate_dataset(local) == []
+    _assert_same(_content(serial), _content(local))
