@@ -1,7 +1,8 @@
 """Evaluation as in the paper: predictions store, metrics, baselines, tables and plots.
 
 - :mod:`.predictions`: the predictions store (format "rdbev-predictions" 1.0),
-  :class:`PredictionWriter` / :func:`open_predictions`.
+  :class:`PredictionWriter` / :func:`open_predictions`; a task in another process
+  writes one sequence with :func:`write_sequence_group` to its :class:`SequenceTarget`.
 - :mod:`.metrics`: AP, F1 threshold, IoU, UHR, pos_frac, each defined once with its
   formula; :mod:`.binning` says how scores are histogrammed (exact for float16).
 - :mod:`.accumulate`: :class:`EvalAccumulator`, streaming over frames in constant memory.
@@ -22,8 +23,10 @@ from .predictions import (
     PREDICTIONS_FORMAT_VERSION,
     Predictions,
     PredictionWriter,
+    SequenceTarget,
     method_name,
     open_predictions,
+    write_sequence_group,
 )
 from .report import band_table, format_report, main_table
 from .result import METRICS_VERSION, BandResult, EvalResult, PRCurve
@@ -42,9 +45,10 @@ __all__ = [
     "EvalAccumulator",
     "EvalResult",
     "PRCurve",
-    "Predictions",
     "PredictionWriter",
+    "Predictions",
     "ScoreBinning",
+    "SequenceTarget",
     "band_table",
     "binning_for",
     "cell_polar",
@@ -56,4 +60,5 @@ __all__ = [
     "range_energy_frame",
     "run_baseline",
     "write_plots",
+    "write_sequence_group",
 ]

@@ -19,8 +19,12 @@ from rdbev_cli.main import cli  # noqa: E402
 
 from rdbev_data.config import GridSpec  # noqa: E402
 from rdbev_data.errors import EvalError  # noqa: E402
-from rdbev_data.eval import PredictionWriter, open_predictions, run_baseline  # noqa: E402
-from rdbev_data.eval.predictions import write_sequence_group  # noqa: E402
+from rdbev_data.eval import (  # noqa: E402
+    PredictionWriter,
+    open_predictions,
+    run_baseline,
+    write_sequence_group,
+)
 from rdbev_data.store import open_dataset  # noqa: E402
 
 SEQUENCES = {"t1": ("train", 5), "t2": ("train", 3), "v1": ("val", 4), "v2": ("val", 3)}
