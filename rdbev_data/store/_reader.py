@@ -5,8 +5,9 @@ location, not an open store; zarr arrays are opened on first use and reopened in
 process (after ``fork`` in DataLoader workers, or after unpickling with ``spawn``).
 Local datasets are read from their zarr metadata directly, so labels written since
 the last :func:`consolidate` are visible; remote ones from the consolidated metadata.
-Every read checks crc32c checksums; a mismatch is a :class:`DatasetCorruptError`
-naming the array and frame.  Sizes in records are checked against :data:`LIMITS`
+Single cube and label frames of local datasets are read past zarr-python
+(``_direct``: the same bytes, a fraction of the time).  Every read checks crc32c
+checksums; a mismatch is a :class:`DatasetCorruptError` naming the array and frame.  Sizes in records are checked against :data:`LIMITS`
 before anything is allocated.
 """
 
@@ -25,6 +26,7 @@ import zarr
 from ..config import RigConfig, rig_from_dict
 from ..errors import ConfigError, DatasetError, LabelError
 from ._checked import CheckedArray, corrupt_error, get_array
+from ._direct import FrameArray, FrameSource, frame_source
 from ._index import index_problems, read_index
 from ._layout import (
     EXTRA,
@@ -188,13 +190,14 @@ class SequenceReader:
         self.n_frames = info.n_frames
         self._pid = -1
         self._arrays: dict[str, zarr.Array] = {}
+        self._sources: dict[str, FrameSource | None] = {}
 
     def __repr__(self) -> str:
         return f"SequenceReader({self.id!r}, split={self.split!r}, n_frames={self.n_frames})"
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_pid"], state["_arrays"] = -1, {}
+        state["_pid"], state["_arrays"], state["_sources"] = -1, {}, {}
         return state
 
     @property
@@ -203,7 +206,7 @@ class SequenceReader:
 
     def _node(self, rel: str) -> Any:
         if self._pid != os.getpid():
-            self._pid, self._arrays = os.getpid(), {}
+            self._pid, self._arrays, self._sources = os.getpid(), {}, {}
         try:
             return self._handle.root()[f"{self.path}/{rel}" if rel else self.path]
         except KeyError:
@@ -290,7 +293,7 @@ class SequenceReader:
 
     def cube(self, i: int) -> np.ndarray:
         """int16 (chirp, rx, range, doppler, 2) of frame ``i``."""
-        return self.cube_array()[self._frame(i)]
+        return self.cube_array().frame(self._frame(i))
 
     def cubes(self, start: int, stop: int) -> np.ndarray:
         """int16 (stop - start, chirp, rx, range, doppler, 2)."""
@@ -300,11 +303,15 @@ class SequenceReader:
             )
         return self.cube_array()[start:stop]
 
-    def cube_array(self) -> CheckedArray:
-        """All cubes as a lazily read (n, chirp, rx, range, doppler, 2) array."""
-        return CheckedArray(
-            self.array("radar/cube"), self._handle.location, f"{self.path}/radar/cube"
-        )
+    def cube_array(self) -> FrameArray:
+        """All cubes as a lazily read (n, chirp, rx, range, doppler, 2) array; single
+        frames of local datasets are read directly (see ``_direct``)."""
+        return self._frame_array("radar/cube", self.array("radar/cube"))
+
+    def _frame_array(self, rel: str, array: zarr.Array) -> FrameArray:
+        if rel not in self._sources:
+            self._sources[rel] = frame_source(array)
+        return FrameArray(array, self._handle.location, f"{self.path}/{rel}", self._sources[rel])
 
     def points(self, i: int) -> np.ndarray:
         """float32 (N, 4) x, y, z, intensity of LiDAR frame ``i``."""
@@ -353,15 +360,15 @@ class SequenceReader:
         """The label record (config, grid, stats) at resolution ``res``."""
         return dict(self._label_group(res).attrs)
 
-    def labels(self, res: str | float) -> CheckedArray:
+    def labels(self, res: str | float) -> FrameArray:
         """uint8 (n, H, W) label states at ``res`` (0 outside HFOV, 1 unknown, 2 free,
-        3 occupied), read lazily; :class:`LabelError` when there are none.  The array
-        is looked up once per reader and process, then reused."""
+        3 occupied), read lazily (single frames of local datasets directly);
+        :class:`LabelError` when there are none.  The array is looked up once per
+        reader and process, then reused."""
         key = parse_label_key(res)
         rel = f"{LABELS}/{key}/{LABEL_STATE}"
-        name = f"{self.path}/{rel}"
         if self._pid == os.getpid() and rel in self._arrays:
-            return CheckedArray(self._arrays[rel], self._handle.location, name)
+            return self._frame_array(rel, self._arrays[rel])
         group = self._label_group(key)
         state = get_array(group, LABEL_STATE, f"{self._handle.location}: {group.path}")
         shape = tuple(state.shape)
@@ -376,7 +383,8 @@ class SequenceReader:
                 f"({self.n_frames}, H, W) with H, W <= {limit}; run `rdbev validate`"
             )
         self._arrays[rel] = state
-        return CheckedArray(state, self._handle.location, name)
+        self._sources.pop(rel, None)
+        return self._frame_array(rel, state)
 
     def _label_group(self, res: str | float) -> zarr.Group:
         key = parse_label_key(res)
