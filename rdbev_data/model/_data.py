@@ -22,12 +22,15 @@ a fork), never in ``__init__``, so DataLoader workers each hold their own.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numba
+import numcodecs.blosc
 import numpy as np
 import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, Sampler, get_worker_info
@@ -59,12 +62,36 @@ def cube_to_input(cube: np.ndarray, out: torch.Tensor | None = None) -> torch.Te
     c, rx, r, d, _ = cube.shape
     if out is None:
         out = torch.empty((c, 2 * rx, r, d), dtype=torch.float32)
-    # Two plain strided casts into the float32 block: measured faster than a torch
-    # permute + copy (the re/im interleave is the innermost axis).
-    block = out.numpy().reshape(c, 2, rx, r, d)
-    block[:, 0] = cube[..., 0]
-    block[:, 1] = cube[..., 1]
+    elif (
+        tuple(out.shape) != (c, 2 * rx, r, d)
+        or out.dtype != torch.float32
+        or not out.is_contiguous()
+    ):
+        raise ModelError(
+            f"out must be a contiguous float32 tensor of shape {(c, 2 * rx, r, d)!r}, got "
+            f"{out.dtype} {tuple(out.shape)!r}"
+        )
+    src = np.ascontiguousarray(cube).reshape(c, rx, r * d * 2)
+    _split_re_im(src, out.numpy().reshape(c, 2, rx, r * d))
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _split_re_im(cube: np.ndarray, planes: np.ndarray) -> None:
+    """(C, rx, 2 n) interleaved re/im values -> float32 (C, 2, rx, n) re and im planes.
+
+    One pass over the cube: 0.25 ms for a 1.6 MB reference cube against 0.6 ms for the
+    two strided numpy casts it replaces (the re/im interleave is the innermost axis),
+    measured on the 2-core build machine.
+    """
+    for a in range(planes.shape[0]):
+        for b in range(planes.shape[2]):
+            src = cube[a, b]
+            re = planes[a, 0, b]
+            im = planes[a, 1, b]
+            for k in range(planes.shape[3]):
+                re[k] = src[2 * k]
+                im[k] = src[2 * k + 1]
 
 
 def labels_to_targets(state: np.ndarray) -> dict[str, torch.Tensor]:
@@ -74,14 +101,36 @@ def labels_to_targets(state: np.ndarray) -> dict[str, torch.Tensor]:
     return {"target": (s == 3).float(), "sup": s >= 2, "unknown": s == 1}
 
 
-def _batch_buffer(shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
-    """An uninitialised tensor; in a DataLoader worker it lives in shared memory, as
-    ``default_collate`` allocates its output, so sending the batch copies nothing."""
+_ALIGN = 64  # bytes: each tensor of a batch block starts on a cache line
+
+
+def _batch_buffers(
+    specs: dict[str, tuple[tuple[int, ...], torch.dtype]],
+) -> dict[str, torch.Tensor]:
+    """Uninitialised tensors of the given shapes and dtypes, views of one block of memory.
+
+    In a DataLoader worker the block is shared memory, as ``default_collate`` allocates
+    its output, so sending the batch copies nothing.  One block per batch rather than
+    one per tensor because every shared-memory storage costs an allocation in the
+    worker and a file descriptor and a mapping in the main process: measured 0.7 ms of
+    worker and 0.25 ms of main-process CPU less per frame (batch 4, reference cubes).
+    """
+    offsets, total = {}, 0
+    for key, (shape, dtype) in specs.items():
+        total = -(-total // _ALIGN) * _ALIGN
+        offsets[key] = total
+        total += math.prod(shape) * dtype.itemsize
     if get_worker_info() is None:
-        return torch.empty(shape, dtype=dtype)
-    numel = math.prod(shape)
-    storage = torch.empty(0, dtype=dtype)._typed_storage()._new_shared(numel, device="cpu")
-    return torch.empty(0, dtype=dtype).new(storage).resize_(shape)
+        block = torch.empty(total, dtype=torch.uint8)
+    else:
+        storage = torch.UntypedStorage._new_shared(total, device="cpu")
+        block = torch.empty(0, dtype=torch.uint8).set_(storage)
+    return {
+        key: block[offsets[key] : offsets[key] + math.prod(shape) * dtype.itemsize]
+        .view(dtype)
+        .view(shape)
+        for key, (shape, dtype) in specs.items()
+    }
 
 
 class RdBevFrames(Dataset):
@@ -188,17 +237,13 @@ class RdBevFrames(Dataset):
     def _read(self, indices: list[int]) -> dict[str, torch.Tensor]:
         n = len(indices)
         c, rx, r, d, _ = self.cube_shape
-        out = {
-            "rd": _batch_buffer((n, c, 2 * rx, r, d), torch.float32),
-            "index": torch.tensor(indices, dtype=torch.int64),
-        }
+        specs = {"rd": ((n, c, 2 * rx, r, d), torch.float32), "index": ((n,), torch.int64)}
         if self.with_labels:
-            for key, dtype in (
-                ("target", torch.float32),
-                ("sup", torch.bool),
-                ("unknown", torch.bool),
-            ):
-                out[key] = _batch_buffer((n, *self.grid.shape), dtype)
+            grid = (n, *self.grid.shape)
+            specs.update(target=(grid, torch.float32), sup=(grid, torch.bool))
+            specs.update(unknown=(grid, torch.bool))
+        out = _batch_buffers(specs)
+        out["index"].copy_(torch.tensor(indices, dtype=torch.int64))
         for b, index in enumerate(indices):
             seq_id, frame = self.locate(index)
             reader = self._reader(seq_id)
@@ -239,7 +284,8 @@ def batch_loader(
     ``sampler`` order (default: dataset order), the last batch possibly smaller.
 
     Each batch is read by one ``frames[indices]`` call straight into its (in workers:
-    shared-memory) buffers.
+    shared-memory) buffers.  Workers decode with one blosc thread each; then
+    ``worker_init_fn(worker_id)`` runs.
     """
     order = sampler if sampler is not None else range(len(frames))
     return DataLoader(
@@ -249,6 +295,15 @@ def batch_loader(
         num_workers=workers,
         pin_memory=pin_memory,
         persistent_workers=workers > 0,
-        worker_init_fn=worker_init_fn,
+        worker_init_fn=functools.partial(_init_worker, worker_init_fn),
         generator=generator,
     )
+
+
+def _init_worker(user_init: Any, worker_id: int) -> None:
+    # numcodecs' blosc decodes with a thread per core when called from a process's main
+    # thread, as in a worker: with a worker per core that oversubscribes the cores.  One
+    # thread decoded a reference cube in 0.66 ms against 0.81 ms with two (2 cores).
+    numcodecs.blosc.use_threads = False
+    if user_init is not None:
+        user_init(worker_id)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import pickle
 from pathlib import Path
 
@@ -38,6 +39,34 @@ def test_cube_to_input_channel_order() -> None:
             assert np.array_equal(x[c, 8 + rx].numpy(), cube[c, rx, :, :, 1])  # im rx0..rx7
     with pytest.raises(ModelError, match="not \\(chirp, rx, range, doppler, 2\\)"):
         cube_to_input(cube[..., 0])
+
+
+def cube_to_input_reference(cube: np.ndarray) -> np.ndarray:
+    """The plain numpy conversion the numba kernel must match exactly."""
+    return np.concatenate([cube[..., 0], cube[..., 1]], axis=1).astype(np.float32)
+
+
+@pytest.mark.parametrize("shape", [(2, 8, 200, 128, 2), (1, 3, 5, 7, 2), (2, 1, 1, 1, 2)])
+def test_cube_to_input_matches_the_numpy_reference(shape: tuple[int, ...]) -> None:
+    rng = np.random.default_rng(sum(shape))
+    cube = rng.integers(-(2**15), 2**15, shape).astype(np.int16)
+    cube.flat[:2] = [-(2**15), 2**15 - 1]
+    out = torch.full((shape[0], 2 * shape[1], shape[2], shape[3]), float("nan"))
+    assert cube_to_input(cube, out) is out
+    assert np.array_equal(out.numpy(), cube_to_input_reference(cube))
+    strided = np.asfortranarray(cube)  # any layout in, the same values out
+    assert np.array_equal(cube_to_input(strided).numpy(), cube_to_input_reference(cube))
+
+
+def test_cube_to_input_refuses_a_wrong_out() -> None:
+    cube = np.zeros((2, 8, 5, 4, 2), np.int16)
+    for out in (
+        torch.empty(2, 16, 5, 5),
+        torch.empty(2, 16, 5, 4, dtype=torch.float64),
+        torch.empty(2, 16, 4, 5).transpose(2, 3),
+    ):
+        with pytest.raises(ModelError, match=r"out must be a contiguous float32 tensor of shape"):
+            cube_to_input(cube, out)
 
 
 def test_labels_to_targets() -> None:
@@ -117,6 +146,31 @@ def test_batched_reads_equal_single_items(dataset: Path) -> None:
     assert sorted(order) == list(range(10)) and order != list(range(10))
     for b in shuffled:
         assert torch.equal(b["rd"], frames[b["index"].tolist()]["rd"])
+
+
+def _record_worker(folder: Path, worker_id: int) -> None:
+    import numcodecs.blosc
+
+    (folder / f"worker-{worker_id}").write_text(repr(numcodecs.blosc.use_threads))
+
+
+def test_worker_batches_are_one_shared_block_and_user_init_runs(
+    dataset: Path, tmp_path: Path
+) -> None:
+    frames = RdBevFrames(dataset, "train", 0.5)
+    init = functools.partial(_record_worker, tmp_path)
+    for batch in batch_loader(frames, 4, workers=2, worker_init_fn=init):
+        assert len({t.untyped_storage().data_ptr() for t in batch.values()}) == 1
+        assert batch["rd"].is_shared()
+        want = frames[batch["index"].tolist()]
+        assert list(batch) == list(want) == ["rd", "index", "target", "sup", "unknown"]
+        for key, value in want.items():
+            assert batch[key].dtype == value.dtype and torch.equal(batch[key], value), key
+    # one blosc thread per worker, then the caller's init
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {
+        "worker-0": "False",
+        "worker-1": "False",
+    }
 
 
 def test_without_labels(dataset: Path) -> None:
