@@ -7,14 +7,16 @@ process, frames/s of:
 
 1. floor: ``np.load(mmap_mode="r")`` and a copy of each frame (page cache warm);
 2. floor + conversion: the same plus :func:`cube_to_input` (int16 -> float32 reorder);
-3. store: ``SequenceReader.cube(i)`` per frame (decompression + checksum);
+3. store: ``SequenceReader.cube(i)`` per frame (decompression + checksum; local
+   datasets are read past zarr-python, ``rdbev_data.store._direct``);
 4. the model's loader (:func:`batch_loader` over ``RdBevFrames``: batch 4, with labels,
    each batch read straight into its shared-memory buffers) with 0, 1 and 2 workers;
    the first pass (with worker start-up) and the best later pass (persistent workers);
 5. the same with torch's default per-item fetch + ``default_collate`` (a copy more).
 
 Each number is the best of ``--repeats`` passes over all frames, with its ratio to the
-memory-mapped floor (1).
+memory-mapped floor (1).  The load average is printed first: other work on the
+machine slows the worker rows most.
 
 Run: ``python benchmarks/bench_loader.py [--frames 64] [--repeats 3] [--keep DIR]``.
 """
@@ -22,6 +24,7 @@ Run: ``python benchmarks/bench_loader.py [--frames 64] [--repeats 3] [--keep DIR
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import tempfile
 import time
@@ -88,6 +91,8 @@ def main() -> None:
     parser.add_argument("--keep", help="build the data in this folder and keep it")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"load average {load} on {os.cpu_count()} cores")
     root = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="rdbev-bench-"))
     root.mkdir(parents=True, exist_ok=True)
     try:
