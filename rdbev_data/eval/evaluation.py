@@ -10,10 +10,11 @@ import numpy as np
 
 from ..config import GridSpec, format_res
 from ..errors import EvalError, LabelError
+from ..store import CheckedArray
 from .accumulate import EvalAccumulator
 from .bands import PAPER_BANDS, Band
 from .binning import binning_for
-from .predictions import Predictions, method_name, open_predictions
+from .predictions import PROB, SEQUENCES, Predictions, method_name, open_predictions
 from .result import EvalResult
 
 __all__ = ["SPLITS", "evaluate", "open_dataset_arg", "parse_res", "parse_split"]
@@ -150,7 +151,7 @@ def _labels(seq: Any, res_key: str, grid: GridSpec) -> Any:
     return labels
 
 
-def _probs(preds: Predictions, seq_id: str, n_frames: int, grid: GridSpec) -> Any:
+def _probs(preds: Predictions, seq_id: str, n_frames: int, grid: GridSpec) -> CheckedArray:
     if seq_id not in preds.sequence_ids():
         raise EvalError(
             f"{preds.location}: no predictions for sequence {seq_id!r} (frames 0..{n_frames - 1}); "
@@ -175,4 +176,4 @@ def _probs(preds: Predictions, seq_id: str, n_frames: int, grid: GridSpec) -> An
             f"{preds.location}: sequence {seq_id!r} predictions have shape {tuple(probs.shape)}, "
             f"the dataset needs {(n_frames, *grid.shape)} ({missing})"
         )
-    return probs
+    return CheckedArray(probs, preds.location, f"{SEQUENCES}/{seq_id}/{PROB}")

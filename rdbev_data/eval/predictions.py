@@ -19,6 +19,10 @@ never spans two sequences), each chunk and shard index with a crc32c checksum.  
 sequence is written under a temporary name (``sequences/.tmp-<id>-<token>``, one per
 attempt) and renamed into place only when all its frames are in, so an interrupted run
 never leaves a sequence that looks complete; readers ignore names starting with ".".
+Closing the writer consolidates the metadata into the root ``zarr.json``, so a store
+served over HTTP or S3 opens like a dataset (:class:`~rdbev_data.store._remote.StoreHandle`:
+a few requests, whole-file reads from servers without range support) and needs no
+directory listing.
 
 Sequences can be written by independent tasks (:mod:`rdbev_data.parallel`): the
 coordinator's :class:`PredictionWriter` creates the store and the record and hands out
@@ -49,7 +53,9 @@ from zarr.storage import LocalStore
 
 from .. import __version__
 from ..config import GridSpec, format_res
-from ..errors import EvalError
+from ..errors import DatasetError, DatasetNotFoundError, EvalError
+from ..store import consolidate
+from ..store._remote import StoreHandle, is_url
 
 __all__ = [
     "PREDICTIONS_FORMAT",
@@ -75,10 +81,6 @@ _DTYPES = ("float16", "float32")
 _GRID_FIELDS = ("res_m", "x_min_m", "x_max_m", "y_min_m", "y_max_m")
 
 
-def _is_url(path: str | Path) -> bool:
-    return isinstance(path, str) and "://" in path and not path.startswith("file://")
-
-
 class PredictionWriter:
     """Write a predictions store for ``dataset`` on ``grid``, one sequence at a time.
 
@@ -101,7 +103,7 @@ class PredictionWriter:
         *,
         split: str | None = None,
     ) -> None:
-        if _is_url(path):
+        if is_url(path):
             raise EvalError(f"{path}: predictions can only be written to a local path")
         if str(np.dtype(dtype)) not in _DTYPES:
             raise EvalError(f"dtype {dtype!r} is not supported; use one of {_DTYPES}")
@@ -195,7 +197,8 @@ class PredictionWriter:
         return info
 
     def close(self) -> None:
-        """Record the split and sequence count and mark the store complete."""
+        """Record the split and sequence count, mark the store complete and consolidate
+        its metadata (every task has ended: all groups are in)."""
         if self._closed:
             return
         _remove_temporaries(self.path / SEQUENCES)
@@ -205,6 +208,7 @@ class PredictionWriter:
         self.record["sequences"] = len(self._written)
         self.record["complete"] = True
         self._root.attrs[ATTR_KEY] = self.record
+        consolidate(self.path)
         self._closed = True
 
 
@@ -419,18 +423,16 @@ class Predictions:
 def open_predictions(
     path: str | Path, storage_options: dict[str, Any] | None = None
 ) -> Predictions:
-    """Open a predictions store (local path or fsspec URL) written by :class:`PredictionWriter`."""
+    """Open a predictions store written by :class:`PredictionWriter`: a local path, or a
+    URL read through fsspec with ``storage_options`` (ignored for a local path, so one set
+    of options can serve a remote dataset and local predictions).
+
+    Local stores are read from their metadata files, so stores written before the
+    metadata was consolidated still open; remote ones from the consolidated metadata.
+    """
     location = str(path)
-    kwargs: dict[str, Any] = {"mode": "r"}
-    if storage_options and _is_url(location):
-        kwargs["storage_options"] = storage_options
-    try:
-        root = zarr.open_group(location, **kwargs)
-    except (FileNotFoundError, zarr.errors.BaseZarrError):
-        raise EvalError(
-            f"{location}: no predictions store here; write one with `rdbev baselines` "
-            "or `rdbev predict`"
-        ) from None
+    remote = is_url(location)
+    root = _open_root(StoreHandle(location, storage_options if remote else None), location)
     record = root.attrs.get(ATTR_KEY)
     if not isinstance(record, dict) or record.get("format") != PREDICTIONS_FORMAT:
         raise EvalError(f"{location}: a Zarr group but not an rdbev predictions store")
@@ -441,6 +443,34 @@ def open_predictions(
             f"(this toolkit reads {_SUPPORTED_MAJOR}.x); upgrade rdbev"
         )
     return Predictions(location, root, dict(record))
+
+
+def _open_root(handle: StoreHandle, location: str) -> zarr.Group:
+    """The root group behind ``handle``; access and storage-option errors pass through."""
+    try:
+        handle.store()
+    except DatasetNotFoundError:
+        raise _not_found(location) from None
+    try:
+        return handle.root()
+    except DatasetNotFoundError:
+        raise _not_found(location) from None
+    except DatasetError:
+        if handle.is_remote:
+            raise EvalError(
+                f"{location}: the predictions store has no consolidated metadata (written "
+                "by an older rdbev), so its sequences cannot be found remotely; run "
+                "rdbev_data.store.consolidate() on the local original and upload its "
+                "zarr.json again, or rewrite the store"
+            ) from None
+        raise EvalError(f"{location}: a Zarr group but not an rdbev predictions store") from None
+
+
+def _not_found(location: str) -> EvalError:
+    return EvalError(
+        f"{location}: no predictions store here; write one with `rdbev baselines` "
+        "or `rdbev predict`"
+    )
 
 
 _BASELINE_NAMES = {"random-prior": "Random prior", "range-energy": "Range-energy projection"}

@@ -14,8 +14,8 @@ from http_servers import KINDS, Server
 from rdbev_cli.main import cli
 from store_helpers import flip_byte_in_chunk, frame
 
-from rdbev_data.errors import DatasetNotFoundError
-from rdbev_data.eval import run_baseline
+from rdbev_data.errors import DatasetNotFoundError, EvalError
+from rdbev_data.eval import open_predictions, run_baseline
 from rdbev_data.store import DatasetCorruptError, dataset_summary, open_dataset, validate_dataset
 
 
@@ -104,13 +104,44 @@ def test_remote_eval_equals_local(served: tuple[Server, Path]) -> None:
     assert eval_json(server.url("good.zarr"), str(folder / "preds.zarr")) == local
 
 
-@pytest.mark.xfail(
-    reason="predictions stores are opened by plain zarr, not StoreHandle: no consolidated "
-    "metadata (listing sequences/ needs a directory index) and no fallback for servers "
-    "without ranges; over S3 they work (tests/store/test_store_s3.py)",
-)
+def strip_consolidated(store: Path) -> None:
+    """Make ``store`` look written before predictions stores were consolidated."""
+    meta = json.loads((store / "zarr.json").read_text())
+    del meta["consolidated_metadata"]
+    (store / "zarr.json").write_text(json.dumps(meta))
+
+
 @pytest.mark.timeout(120)
 def test_remote_predictions_over_http(served: tuple[Server, Path]) -> None:
     server, folder = served
     local = eval_json(str(folder / "good.zarr"), str(folder / "preds.zarr"))
+    before = server.requests()
+    preds = open_predictions(server.url("preds.zarr"))
+    assert preds.sequence_ids() == ["drive-0000", "drive-0001"]
+    assert server.requests() - before == 2  # range probe, zarr.json (consolidated)
     assert eval_json(server.url("good.zarr"), server.url("preds.zarr")) == local
+
+
+@pytest.mark.timeout(120)
+def test_remote_predictions_corrupt_or_not_consolidated(served: tuple[Server, Path]) -> None:
+    server, folder = served
+    shutil.copytree(folder / "preds.zarr", folder / "bad_preds.zarr")
+    flip_byte_in_chunk(folder / "bad_preds.zarr/sequences/drive-0000/prob/c/0/0/0", 5, 64)
+    for location in (server.url("bad_preds.zarr"), str(folder / "bad_preds.zarr")):
+        result = CliRunner().invoke(
+            cli, ["eval", server.url("good.zarr"), location, "--res", "5.0", "--split", "all"]
+        )
+        assert result.exit_code == 1 and result.output.count("\n") == 1, result.output
+        assert "sequences/drive-0000/prob frame 5 is corrupt: crc32c checksum mismatch" in (
+            result.output
+        )
+    shutil.copytree(folder / "preds.zarr", folder / "old_preds.zarr")
+    strip_consolidated(folder / "old_preds.zarr")
+    assert open_predictions(folder / "old_preds.zarr").sequence_ids() == [
+        "drive-0000",
+        "drive-0001",
+    ]
+    with pytest.raises(EvalError, match=r"no consolidated metadata .*store\.consolidate\(\)"):
+        open_predictions(server.url("old_preds.zarr"))
+    with pytest.raises(EvalError, match="nothing.zarr: no predictions store here"):
+        open_predictions(server.url("nothing.zarr"))
