@@ -4,7 +4,8 @@ With an intact summary (footer -> chunk indexes, schemas, channels) the reader s
 chunk by chunk and takes per-channel statistics from the message indexes.  Without one
 (the file was cut short, or written without a summary) it scans the data section once,
 keeps every complete record before the cut (uncompressed chunks even partially) and
-reports the cut in ``truncated_at``.  Messages come out in log-time order: chunks whose
+reports in ``truncated_at`` where the first record it could not take begins (in an
+uncompressed chunk cut short, the record inside it, not the chunk).  Messages come out in log-time order: chunks whose
 time ranges overlap are merged before sorting.
 """
 
@@ -235,8 +236,7 @@ class McapLogReader(MessageReaderBase):
                 return
             if win.eof:
                 if status == INCOMPLETE:
-                    self._partial_chunk(win, pos)
-                    self._truncated(win.base + pos, "MCAP record cut short")
+                    self._truncated(self._partial_chunk(win, pos), "MCAP record cut short")
                 else:
                     self._truncated(win.base + pos, "file ends without the MCAP data-end record")
                 return
@@ -295,18 +295,26 @@ class McapLogReader(MessageReaderBase):
             self._count_skip("corrupt_record")
             self._warn(f"{str(self.path)!r}: corrupt MCAP record at byte {offset} skipped")
 
-    def _partial_chunk(self, win: Window, pos: int) -> None:
-        """Messages of an uncompressed chunk cut by the end of the file."""
+    def _partial_chunk(self, win: Window, pos: int) -> int:
+        """Take the messages of an uncompressed chunk cut by the end of the file; returns
+        the file offset where reading stopped: the first record inside the chunk that is
+        cut short, or the cut record at ``pos`` when nothing in it can be read."""
         if win.end - pos < 9 or win.buf[pos] != OP.CHUNK:
-            return
-        part = _Part("partial", win.base + pos, win.end - pos, 0, 0)
-        loaded = self._load_bytes(win.buf[pos:].tobytes(), part, scan=True)
-        if loaded is not None and loaded[2].shape[0]:
-            self._add_times(loaded[1], loaded[2])
-            t = loaded[2]
+            return win.base + pos
+        raw = win.buf[pos:].tobytes()
+        part = _Part("partial", win.base + pos, len(raw), 0, 0)
+        loaded = self._load_bytes(raw, part, scan=True)
+        if loaded is None:
+            return part.offset
+        buf, chan, t = loaded[:3]
+        if t.shape[0]:
+            self._add_times(chan, t)
             self._parts.append(
                 _Part("partial", part.offset, part.length, int(t.min()), int(t.max()))
             )
+        # the records end where the chunk was cut: ``buf`` is the tail of ``raw``
+        _, _, _, stop, _ = _walk_all(buf)
+        return part.offset + len(raw) - buf.shape[0] + stop
 
     def _make_streams(self) -> list[StreamInfo]:
         streams: dict[str, StreamInfo] = {}

@@ -1,7 +1,9 @@
 """Logs cut short at many byte offsets: ``rdbev inspect`` and ``rdbev ingest`` either take
 the complete part and say where the log stopped, or fail with one error line (exit 1);
-never a traceback.  Where a container allows partial delivery (pcap, pcapng, MCAP), the
-frames before the cut must all be ingested, bit-exact."""
+never a traceback.  Every container that allows partial delivery (pcap, pcapng, MCAP with
+and without chunks, uncompressed or compressed) must ingest the frames before the cut,
+bit-exact, and report where it stopped: at or before the cut, no earlier than the last
+record complete before it, with every message before that offset delivered."""
 
 from __future__ import annotations
 
@@ -12,12 +14,54 @@ from pathlib import Path
 import hardening_logs as hl
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+from sources_helpers import (
+    Unit,
+    check_cut_report,
+    ref_mcap_units,
+    ref_pcap_units,
+    ref_pcapng_units,
+)
 
 from rdbev_data.sync import pair_frames
 
 pytestmark = pytest.mark.slow
 
 _TOLERANCE_NS = int(round(500 / 18 * 1e6))  # the ingest default: half a radar period
+_CHUNK_BYTES = 16 << 10  # small chunks: a cut leaves whole chunks before it
+# MCAP layouts the rdbev writer does not make: (compression, chunked)
+_MCAP_LAYOUTS = {
+    "mcap-chunks": (CompressionType.NONE, True),
+    "mcap-unchunked": (CompressionType.NONE, False),
+    "mcap-lz4": (CompressionType.LZ4, True),
+}
+
+
+def _rewrite_mcap(src: Path, dst: Path, compression: CompressionType, chunked: bool) -> None:
+    """The records of the MCAP ``src`` written again in another layout."""
+    with src.open("rb") as fi, dst.open("wb") as fo:
+        reader = make_reader(fi)
+        w = Writer(fo, chunk_size=_CHUNK_BYTES, compression=compression, use_chunking=chunked)
+        w.start(profile="ros2", library="rdbev tests")
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                sid = schemas[schema.id] if schema is not None else 0
+                channels[channel.id] = w.register_channel(
+                    channel.topic, channel.message_encoding, sid
+                )
+            w.add_message(
+                channels[channel.id],
+                message.log_time,
+                message.data,
+                message.publish_time,
+                message.sequence,
+            )
+        w.finish()
 
 
 def _build(kind: str, root: Path) -> tuple[hl.SynthLog, Path]:
@@ -35,6 +79,13 @@ def _build(kind: str, root: Path) -> tuple[hl.SynthLog, Path]:
     if kind == "mcap-zstd":
         log = hl.write_log(root / "drive_zstd.mcap", "mcap", seconds=0.5, seed=4)
         return log, log.path
+    if kind in _MCAP_LAYOUTS:
+        log = hl.write_log(root / "zstd.mcap", "mcap", seconds=0.5, seed=7)
+        path = root / f"drive_{kind}.mcap"
+        _rewrite_mcap(log.path, path, *_MCAP_LAYOUTS[kind])
+        log.path.unlink()
+        log.path = path
+        return log, path
     if kind == "rosbag1":
         log = hl.write_log(root / "drive.bag", "rosbag1", seconds=0.5, seed=5)
         return log, log.path
@@ -47,14 +98,20 @@ def _build(kind: str, root: Path) -> tuple[hl.SynthLog, Path]:
     return log, storage
 
 
-def _record_ends(kind: str, data: bytes) -> list[int]:
+def _units(kind: str, data: bytes) -> list[Unit]:
+    """What a reader can take of the cut file, record by record ([] where the container
+    promises nothing for a cut file)."""
     if kind == "pcap":
-        return hl.pcap_record_ends(data)
+        return ref_pcap_units(data)
     if kind == "pcapng":
-        return hl.pcapng_packet_ends(data)
-    if kind == "mcap":
-        return hl.mcap_message_ends(data)
+        return ref_pcapng_units(data)
+    if kind.startswith("mcap") or kind == "rosbag2-mcap":
+        return ref_mcap_units(data)
     return []
+
+
+def _message_ends(units: list[Unit]) -> list[int]:
+    return [u.end for u in units if u.messages]
 
 
 def _cuts(kind: str, data: bytes) -> list[int]:
@@ -62,14 +119,15 @@ def _cuts(kind: str, data: bytes) -> list[int]:
     datagram or a chunk, exactly at a record boundary, inside the summary."""
     size = len(data)
     cuts = {0, 3, 20, size // 7, size // 3 + 5, size // 2, (3 * size) // 4 + 1, size - 30, size - 1}
-    ends = _record_ends(kind, data)
+    ends = _message_ends(_units(kind, data))
     if ends:
         cuts |= {ends[0] - 5, ends[len(ends) // 3] + 7, ends[len(ends) // 2], ends[-1] - 40}
     return sorted(c for c in cuts if 0 <= c < size)
 
 
-def _cut_copy(log: hl.SynthLog, cut_file: Path, offset: int, dst: Path) -> Path:
-    """A copy of the log (file or folder) with ``cut_file`` cut at ``offset``."""
+def _cut_copy(log: hl.SynthLog, cut_file: Path, offset: int, dst: Path) -> tuple[Path, Path]:
+    """A copy of the log (file or folder) with ``cut_file`` cut at ``offset``: (the
+    copy, its cut file)."""
     if log.path.is_dir():
         shutil.copytree(log.path, dst)
         target = dst / cut_file.relative_to(log.path)
@@ -79,17 +137,26 @@ def _cut_copy(log: hl.SynthLog, cut_file: Path, offset: int, dst: Path) -> Path:
         target = dst
     with target.open("r+b") as fh:
         fh.truncate(offset)
-    return dst
+    return dst, target
+
+
+def _check_reported_stop(kind: str, data: bytes, offset: int, target: Path, src: dict) -> None:
+    """The report's ``truncated_at`` for the cut file is the reader's and tight (see
+    :func:`check_cut_report`), checked against the messages a reader delivers from it."""
+    reader = hl.open_log(target)
+    got = sum(1 for _ in reader.messages())
+    assert src["truncated_at"] == reader.truncated_at, (src, reader.warnings)
+    check_cut_report(_units(kind, data), offset, src["truncated_at"], got)
 
 
 def _expected_frames(kind: str, log: hl.SynthLog, data: bytes, offset: int) -> int | None:
     """Frames a partial reader must deliver from the log cut at ``offset`` (None where
     the container does not promise partial delivery)."""
-    ends = _record_ends(kind, data)
-    if not ends:
+    units = _units(kind, data)
+    if not units:
         return None
-    complete = sum(1 for e in ends if e <= offset)
-    if kind == "mcap":
+    complete = sum(u.messages for u in units if u.end <= offset)
+    if kind not in ("pcap", "pcapng"):
         order = [m.stream for m in hl.open_log(log.path).messages()]
         head = order[:complete]
         got = hl.delivered_before(log, head.count(hl.RADAR_TOPIC), head.count(hl.LIDAR_TOPIC))
@@ -103,7 +170,16 @@ def _expected_frames(kind: str, log: hl.SynthLog, data: bytes, offset: int) -> i
     return len(pairs)
 
 
-KINDS = ["pcap", "pcapng", "mcap", "mcap-zstd", "rosbag1", "rosbag2-mcap", "rosbag2-sqlite3"]
+KINDS = [
+    "pcap",
+    "pcapng",
+    "mcap",
+    *_MCAP_LAYOUTS,
+    "mcap-zstd",
+    "rosbag1",
+    "rosbag2-mcap",
+    "rosbag2-sqlite3",
+]
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -113,7 +189,7 @@ def test_cut_logs_ingest_their_complete_part_or_fail_in_one_line(tmp_path, kind)
     data = cut_file.read_bytes()
     outcomes = []
     for offset in _cuts(kind, data):
-        where = _cut_copy(log, cut_file, offset, tmp_path / f"cut{offset}")
+        where, target = _cut_copy(log, cut_file, offset, tmp_path / f"cut{offset}")
         inspected = hl.invoke(["inspect", str(where), "--json"])
         out = tmp_path / f"cut{offset}.zarr"
         result = hl.invoke(["ingest", str(where), "-o", str(out), "--rig", str(rig), "--json", "-"])
@@ -138,12 +214,13 @@ def test_cut_logs_ingest_their_complete_part_or_fail_in_one_line(tmp_path, kind)
                 for s in report["recordings"][0]["log"]["sources"]
                 if Path(s["path"]).name == where.name or Path(s["path"]).suffix == cut_file.suffix
             ]
-            ends = _record_ends(kind, data)
-            if kind == "mcap" and offset >= ends[-1]:
+            units = _units(kind, data)
+            ends = _message_ends(units)
+            _check_reported_stop(kind, data, offset, target, src)
+            if kind not in ("pcap", "pcapng") and offset >= ends[-1]:
                 # every message was read; only the summary is gone, and the report says so
                 assert any("no MCAP footer" in w for w in src["warnings"]), src
-            elif offset not in ends:
-                assert src["truncated_at"] is not None and src["truncated_at"] <= offset, src
+            elif offset not in {u.end for u in units}:
                 assert any("cut short" in w for w in src["warnings"]), src
             inspected_src = [
                 s for s in json.loads(inspected.stdout)["sources"] if s["path"] == src["path"]
@@ -152,19 +229,22 @@ def test_cut_logs_ingest_their_complete_part_or_fail_in_one_line(tmp_path, kind)
                 assert inspected_src[0]["truncated_at"] == src["truncated_at"]
     # the cuts exercised both outcomes where the container allows partial delivery
     codes = {code for _, code in outcomes}
-    if kind in ("pcap", "pcapng", "mcap"):
+    if kind in ("pcap", "pcapng", "mcap", *_MCAP_LAYOUTS):
         assert codes == {0, 1}, outcomes
 
 
-def test_the_human_ingest_report_says_where_a_cut_log_stopped(tmp_path) -> None:
-    log, cut_file = _build("mcap", tmp_path / "logs")
+@pytest.mark.parametrize("kind", ["mcap", "mcap-unchunked"])
+def test_the_human_ingest_report_says_where_a_cut_log_stopped(tmp_path, kind) -> None:
+    log, cut_file = _build(kind, tmp_path / "logs")
     rig = hl.write_rig(tmp_path / "rig.toml")
     data = cut_file.read_bytes()
-    where = _cut_copy(log, cut_file, (3 * len(data)) // 4 + 1, tmp_path / "cut")
+    offset = (3 * len(data)) // 4 + 1
+    where, target = _cut_copy(log, cut_file, offset, tmp_path / "cut")
     args = ["ingest", str(where), "--rig", str(rig)]
     report = json.loads(hl.invoke([*args, "-o", str(tmp_path / "a.zarr"), "--json", "-"]).stdout)
     (src,) = report["recordings"][0]["log"]["sources"]
     assert src["truncated_at"] is not None
+    _check_reported_stop(kind, data, offset, target, src)  # near the cut, not at the chunk
     human = hl.invoke([*args, "-o", str(tmp_path / "b.zarr")], expect=(0,)).stdout
     assert (
         f"    log cut short: reading {where} stopped at byte {src['truncated_at']} of "
@@ -172,3 +252,23 @@ def test_the_human_ingest_report_says_where_a_cut_log_stopped(tmp_path) -> None:
     ) in human
     whole = hl.invoke(["ingest", str(log.path), "--rig", str(rig), "-o", str(tmp_path / "c.zarr")])
     assert "cut short" not in whole.stdout
+
+
+@pytest.mark.parametrize("kind", ["pcap", "pcapng", "mcap", *_MCAP_LAYOUTS, "mcap-zstd"])
+def test_the_reported_stop_is_a_file_offset_across_read_windows(
+    tmp_path, monkeypatch, kind
+) -> None:
+    """Readers walk a file in windows; with 4 KiB ones a log of ~100 KiB spans many, and
+    the offset reported for a cut must still be the file's, tight (``check_cut_report``)."""
+    from rdbev_data.sources._window import Window
+
+    monkeypatch.setattr(Window.__init__, "__defaults__", (4096,))
+    log, cut_file = _build(kind, tmp_path / "logs")
+    data = cut_file.read_bytes()
+    units = _units(kind, data)
+    path = tmp_path / f"cut{cut_file.suffix}"
+    for cut in range(len(data) // 10, len(data), len(data) // 23):
+        path.write_bytes(data[:cut])
+        reader = hl.open_log(path)
+        got = sum(1 for _ in reader.messages())
+        check_cut_report(units, cut, reader.truncated_at, got)

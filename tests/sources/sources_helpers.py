@@ -175,6 +175,101 @@ def ref_pcap_records(data: bytes) -> tuple[list[tuple[int, int, int]], int | Non
     return out, None
 
 
+@dataclass(frozen=True)
+class Unit:
+    """Bytes ``[start, end)`` of a log that a reader can only take whole, carrying
+    ``messages`` messages (datagrams of a capture, Message records of an MCAP)."""
+
+    start: int
+    end: int
+    messages: int = 0
+
+
+def ref_pcap_units(data: bytes) -> list[Unit]:
+    """The global header and each record of a whole classic pcap."""
+    records, stop = ref_pcap_records(data)
+    assert stop is None, "the reference walks whole files"
+    return [Unit(0, 24), *(Unit(off - 16, off + n, 1) for _, off, n in records)]
+
+
+def ref_pcapng_units(data: bytes) -> list[Unit]:
+    """Each block of a whole pcapng; EPB, SPB and obsolete PB blocks carry a packet."""
+    out, pos, order = [], 0, "<"
+    while pos < len(data):
+        if data[pos : pos + 4] == b"\x0a\x0d\x0d\x0a":
+            order = ">" if data[pos + 8 : pos + 12] == b"\x1a\x2b\x3c\x4d" else "<"
+        btype, blen = struct.unpack(order + "II", data[pos : pos + 8])
+        out.append(Unit(pos, pos + blen, int(btype in (2, 3, 6))))
+        pos += blen
+    return out
+
+
+def ref_mcap_units(data: bytes) -> list[Unit]:
+    """The magic and each top-level record of a whole MCAP, except that an uncompressed
+    chunk is its header (up to its first record) followed by the records inside it: a
+    reader can take those one by one, a compressed chunk only whole."""
+    import lz4.frame
+    import zstandard
+
+    def records(buf: bytes, base: int) -> list[tuple[int, int, int, int]]:
+        """(op, start, body start, end) of each record of ``buf``, offsets plus ``base``."""
+        out, pos = [], 0
+        while pos < len(buf):
+            op, length = struct.unpack_from("<BQ", buf, pos)
+            out.append((op, base + pos, base + pos + 9, base + pos + 9 + length))
+            pos += 9 + length
+        assert pos == len(buf), "the reference walks whole files"
+        return out
+
+    units = [Unit(0, 8)]
+    for op, start, body, end in records(data[8 : len(data) - 8], 8):
+        if op != 0x06:
+            units.append(Unit(start, end, int(op == 0x05)))
+            continue
+        (size,) = struct.unpack_from("<Q", data, body + 16)
+        (clen,) = struct.unpack_from("<I", data, body + 28)
+        compression = data[body + 32 : body + 32 + clen].decode()
+        first = body + 32 + clen + 8
+        inner = data[first:end]
+        if compression == "":
+            units.append(Unit(start, first))
+            units += [Unit(a, e, int(o == 0x05)) for o, a, _, e in records(inner, first)]
+            continue
+        if compression == "lz4":
+            inner = lz4.frame.decompress(inner)
+        else:
+            assert compression == "zstd", compression
+            inner = zstandard.ZstdDecompressor().decompress(inner, max_output_size=size)
+        units.append(Unit(start, end, sum(o == 0x05 for o, *_ in records(inner, 0))))
+    return units
+
+
+def check_cut_report(units: list[Unit], cut: int, truncated_at: int | None, got: int) -> None:
+    """What a reader says of a log cut at byte ``cut`` (units: :func:`ref_mcap_units`
+    and kin, of the whole log) after delivering ``got`` messages: where it stopped lies
+    at or before the cut and no earlier than the last unit complete before it, and every
+    message before that offset was delivered.  It may say nothing only where the cut
+    leaves every unit whole or every message of the log before it."""
+    complete = [u for u in units if u.end <= cut]
+    whole = sum(u.messages for u in complete)
+    assert got <= whole, f"cut at {cut}: {got} messages delivered, {whole} lie before the cut"
+    if truncated_at is None:
+        on_boundary = cut in {u.end for u in units}
+        assert on_boundary or whole == sum(u.messages for u in units), (
+            f"cut at {cut} inside a unit, not reported"
+        )
+        assert got == whole, f"cut at {cut}: {got} of the {whole} messages before it delivered"
+        return
+    last = max((u.start for u in complete), default=0)
+    assert last <= truncated_at <= cut, (
+        f"cut at {cut}: reported stop at byte {truncated_at}, expected one in [{last}, {cut}]"
+    )
+    before = sum(u.messages for u in units if u.end <= truncated_at)
+    assert got >= before, (
+        f"cut at {cut}, stopped at {truncated_at}: {before} messages lie before it, {got} delivered"
+    )
+
+
 def ref_udp(frame: bytes, linktype: int = 1) -> tuple[str, int, bytes]:
     """(status name, dst port, payload) of one frame, one field at a time."""
     if linktype == 1:

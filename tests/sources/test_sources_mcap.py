@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.writer import CompressionType, IndexType, Writer
-from sources_helpers import sms_datagram
+from sources_helpers import check_cut_report, ref_mcap_units, sms_datagram
 
 from rdbev_data.errors import SourceError, UnsupportedFormatError
 from rdbev_data.records import StreamKind
@@ -133,8 +133,39 @@ def test_truncated_uncompressed_keeps_every_complete_message(tmp_path: Path) -> 
         assert got == msgs[: len(got)]
         assert len(got) == complete, cut  # uncompressed chunks cut short are read too
         if cut < ends[-1]:
-            assert reader.truncated_at is not None and reader.truncated_at <= cut
             assert any("cut short" in w or "data-end" in w for w in reader.warnings)
+
+
+@pytest.mark.parametrize(
+    "layout",
+    [
+        {},
+        {"chunking": False},
+        {"compression": CompressionType.LZ4},
+        {"compression": CompressionType.ZSTD},
+        {"chunk_size": 1 << 20, "summary": False},
+    ],
+    ids=["chunks", "unchunked", "lz4", "zstd", "one-chunk-no-summary"],
+)
+def test_a_cut_file_reports_where_it_stopped(tmp_path: Path, layout: dict) -> None:
+    """``truncated_at`` is the first record the reader could not take (a record inside
+    an uncompressed chunk, a compressed chunk whole), not the chunk holding it."""
+    msgs = _packet_messages(60)
+    full = tmp_path / "full.mcap"
+    _write_mcap(full, msgs, **{"chunk_size": 1024, **layout})
+    data = full.read_bytes()
+    units = ref_mcap_units(data)
+    assert sum(u.messages for u in units) == len(msgs)
+    near_ends = {e + d for u in units for e in (u.end,) for d in (-1, 0, 1)}
+    cut_path = tmp_path / "cut.mcap"
+    for cut in sorted({*range(9, len(data), max(1, len(data) // 150)), *near_ends}):
+        if not 9 <= cut < len(data):
+            continue
+        cut_path.write_bytes(data[:cut])
+        reader = open_log(cut_path)
+        got = _got(reader)
+        assert got == msgs[: len(got)]
+        check_cut_report(units, cut, reader.truncated_at, len(got))
 
 
 def test_truncated_zstd_keeps_complete_chunks(tmp_path: Path) -> None:
