@@ -248,18 +248,20 @@ class _RecordingResult:
 
 
 def ingest_recording(
-    path: Path, stem: str, writer: Any, options: IngestOptions, done: set[str]
+    path: Path, where: str, stem: str, writer: Any, options: IngestOptions, done: set[str]
 ) -> _RecordingResult:
     """Ingest one recording into its own sequence groups (one executor task).
 
-    The task owns every sequence group it writes; the coordinator owns the index,
-    the splits and the root record.  Sequences already complete are skipped."""
+    ``path`` is absolute, as the task may run in another working folder (a Dask
+    worker); ``where`` names the recording as the user gave it, in the report and as
+    the sequences' source.  The task owns every sequence group it writes; the
+    coordinator owns the index, the splits and the root record.  Sequences already
+    complete are skipped."""
     from ..sources import open_recording
     from ..split import cut_sequences
     from ..sync import gap_report
 
     rec = open_recording([path])
-    where = str(path)
     selection = select_streams(
         rec.streams(), options.rig, where, options.radar_topics, options.lidar_topics
     )
@@ -390,6 +392,7 @@ def ingest(
     from ..sources import open_recording
     from ..split import assign_splits
     from ..store import DatasetWriter
+    from ..store._remote import local_path
 
     notify = progress or _noop
     recordings, skipped = expand_inputs(paths)
@@ -397,7 +400,7 @@ def ingest(
     opened = [(path, _source_records(open_recording([path]))) for path in recordings]
     sources = [s for _, recs in opened for s in recs]
     writer = DatasetWriter(
-        output,
+        local_path(output, "write").absolute(),  # tasks write through it, maybe elsewhere
         rig=options.rig,
         sync=options.sync,
         split=options.split,
@@ -433,7 +436,7 @@ def ingest(
     tasks = []
     for path in recordings:
         stem = _sequence_stem(path, used_stems)
-        tasks.append((path, stem, writer, options, done))
+        tasks.append((path.absolute(), str(path), stem, writer, options, done))
     executor = make_executor(options.workers, options.scheduler)
     frame_counts: dict[str, int] = {}
     try:

@@ -1,7 +1,8 @@
 """A real Dask cluster for the executor tests: one ``dask scheduler`` and two
 ``dask worker`` processes (one thread each, no nanny, so a killed worker stays dead),
 all on 127.0.0.1 with ports chosen by the OS (the scheduler writes its address to a
-scheduler file)."""
+scheduler file).  Each worker runs in a working folder of its own, as on a cluster,
+so a task given a path relative to the caller's folder fails there."""
 
 from __future__ import annotations
 
@@ -22,13 +23,14 @@ class DaskCluster:
     address: str
     scheduler: subprocess.Popen[bytes]
     workers: list[subprocess.Popen[bytes]] = field(default_factory=list)
+    worker_cwds: list[Path] = field(default_factory=list)
 
     @property
     def worker_pids(self) -> list[int]:
         return [w.pid for w in self.workers]
 
 
-def _spawn(args: list[str], log: Path) -> subprocess.Popen[bytes]:
+def _spawn(args: list[str], log: Path, cwd: Path | None = None) -> subprocess.Popen[bytes]:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(HERE), *filter(None, [env.get("PYTHONPATH")])])
     env.pop("DASK_SCHEDULER_ADDRESS", None)
@@ -39,6 +41,7 @@ def _spawn(args: list[str], log: Path) -> subprocess.Popen[bytes]:
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
             env=env,
+            cwd=cwd,
             start_new_session=True,  # no terminal signals; we end them ourselves
         )
 
@@ -99,6 +102,9 @@ def start_cluster(folder: Path, n_workers: int = 2) -> DaskCluster:
         time.sleep(0.1)  # the file is written in one go; let it land
         cluster.address = json.loads(info.read_text())["address"]
         for i in range(n_workers):
+            cwd = folder / f"cwd-w{i}"
+            cwd.mkdir()
+            cluster.worker_cwds.append(cwd)
             cluster.workers.append(
                 _spawn(
                     [
@@ -118,6 +124,7 @@ def start_cluster(folder: Path, n_workers: int = 2) -> DaskCluster:
                         "60",
                     ],
                     folder / f"worker-{i}.log",
+                    cwd,
                 )
             )
         with Client(cluster.address, timeout="30s", set_as_default=False) as client:

@@ -3,6 +3,7 @@ per-sequence writes of the predictions store survive retried tasks."""
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -81,7 +82,7 @@ def _one_error_line(result: Any) -> str:
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("method", ["random-prior", "range-energy"])
 def test_baselines_on_processes_and_dask_equal_serial(
-    dataset: Path, tmp_path: Path, dask_cluster: Any, method: str
+    dataset: Path, tmp_path: Path, dask_cluster: Any, method: str, monkeypatch: Any
 ) -> None:
     serial = run_baseline(dataset, 0.5, method, tmp_path / "serial.zarr", split="all")
     frames: list[int] = []
@@ -89,9 +90,10 @@ def test_baselines_on_processes_and_dask_equal_serial(
         dataset, 0.5, method, tmp_path / "p.zarr", split="all", workers=2, progress=frames.append
     )
     assert frames == [5, 8, 12, 15]  # after each sequence, in dataset order
-    dask = run_baseline(
-        str(dataset), 0.5, method, tmp_path / "d.zarr", split="all", scheduler=dask_cluster.address
-    )
+    monkeypatch.chdir(tmp_path)  # paths relative to a folder the Dask workers do not share
+    rel_dataset = os.path.relpath(dataset, tmp_path)
+    run_baseline(rel_dataset, 0.5, method, "d.zarr", split="all", scheduler=dask_cluster.address)
+    dask = tmp_path / "d.zarr"
     expected = _content(serial)
     assert expected["names"] == ["t1", "t2", "v1", "v2", "zarr.json"]
     assert expected["record"]["complete"] and expected["record"]["sequences"] == 4
@@ -144,7 +146,10 @@ def test_predict_on_processes_and_dask_equal_serial(
     serial = predict(run_dir, dataset, None, out=tmp_path / "serial.zarr", **common)
     local = predict(run_dir, dataset, None, out=tmp_path / "p.zarr", workers=2, **common)
     monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", dask_cluster.address)
-    dask = predict(run_dir, dataset, None, out=tmp_path / "d.zarr", **common)
+    monkeypatch.chdir(tmp_path)  # paths relative to a folder the Dask workers do not share
+    relative = [os.path.relpath(p, tmp_path) for p in (run_dir, dataset)]
+    predict(*relative, None, out="d.zarr", **common)
+    dask = tmp_path / "d.zarr"
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS")
     expected = _content(serial)
     assert expected["names"] == ["t1", "t2", "v1", "v2", "zarr.json"]

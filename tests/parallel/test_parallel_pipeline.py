@@ -20,7 +20,7 @@ from click.testing import CliRunner
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ingest"))
 
-from ingest_logs import small_rig, write_log  # noqa: E402
+from ingest_logs import small_rig, write_log, write_rig  # noqa: E402
 from rdbev_cli.main import cli  # noqa: E402
 
 from rdbev_data.errors import WorkerError  # noqa: E402
@@ -112,6 +112,47 @@ def test_labels_cli_on_dask_equals_serial(tmp_path, dask_cluster, monkeypatch) -
     assert line == "error: --workers 0 must be an integer >= 1"
     line = _one_error_line(runner.invoke(cli, [*args, "--overwrite", "--scheduler", "nonsense"]))
     assert "--scheduler 'nonsense' is not a Dask scheduler address" in line
+
+
+def _record_paths(path: Path) -> dict[str, Any]:
+    record = open_dataset(path).record
+    return {
+        "sources": [s["path"] for s in record["sources"]],
+        "sequences": {s["id"]: s["source"] for s in record["sequences"]},
+    }
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_ingest_cli_on_dask_with_relative_paths(tmp_path, dask_cluster, monkeypatch) -> None:
+    """``rdbev ingest sim/d0.mcap ... -o cluster.zarr --scheduler``, paths relative to a
+    working folder the Dask workers do not share (tasks must get them absolute): the
+    dataset lands where the caller meant and equals a serial run, names as given."""
+    work = tmp_path / "work"
+    (work / "sim").mkdir(parents=True)
+    logs = [str(p.relative_to(work)) for p in _logs(work / "sim")]
+    write_rig(work / "rig.toml")
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    monkeypatch.chdir(work)
+    runner = CliRunner()
+    args = ["ingest", *logs, "--rig", "rig.toml", "--json", "-"]
+    result = runner.invoke(cli, [*args, "-o", "cluster.zarr", "--scheduler", dask_cluster.address])
+    assert result.exit_code == 0, result.output
+    cluster_report = json.loads(result.stdout)
+    result = runner.invoke(cli, [*args, "-o", "serial.zarr"])
+    assert result.exit_code == 0, result.output
+    serial_report = json.loads(result.stdout)
+    assert cluster_report["frames"] == 30 and cluster_report["output"] == "cluster.zarr"
+    assert {**cluster_report, "output": ""} == {**serial_report, "output": ""}
+    for cwd in dask_cluster.worker_cwds:
+        assert list(cwd.iterdir()) == [], f"a worker wrote into its own folder {cwd}"
+    assert validate_dataset(work / "cluster.zarr") == []
+    paths = _record_paths(work / "cluster.zarr")
+    assert paths == _record_paths(work / "serial.zarr")
+    assert paths["sources"] == logs and sorted(set(paths["sequences"].values())) == logs
+    for name in ("serial.zarr", "cluster.zarr"):
+        build_labels(work / name, 2.0)
+    _assert_same(_content(work / "serial.zarr"), _content(work / "cluster.zarr"))
 
 
 def _our_child(pid: int) -> bool:
