@@ -13,7 +13,9 @@ coordinator) owns the root record, the index and consolidation.
 - ``scheduler="tcp://HOST:PORT"`` or the ``DASK_SCHEDULER_ADDRESS`` setting: a Dask
   distributed cluster (the ``dask`` extra).  A task lost with a killed worker is
   retried by Dask; tasks are written so a retry replaces a half-written temporary
-  group and never duplicates a sequence.  The address is checked first (within
+  group and never duplicates a sequence.  A task Dask gives up on (every worker that
+  ran it died) or a lost scheduler connection stops the run with a
+  :class:`WorkerError`.  The address is checked first (within
   ``connect_timeout_s``): a malformed one, nothing listening, no Dask reply or a
   worker's address instead of the scheduler's is a :class:`ConfigError` naming it.
 """
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import asyncio
 import gc
+import logging
 import os
 import socket
 import uuid
@@ -104,23 +107,58 @@ class DaskExecutor:
             ) from None
         self.retries = retries
         self.name = f"dask({address})"
+        self._connection_lost = False
 
     def map(self, fn: Callable[..., Any], args: Sequence[tuple[Any, ...]]) -> Iterator[Any]:
+        from distributed import KilledWorker
+        from distributed.client import ClosedClientError, FutureCancelledError
+        from distributed.comm import CommClosedError
+
         # Keys unique per call: Client.submit hands back the existing future for a key
         # it already holds, so keys repeated across calls (say, fn name and position)
         # would give a second map the first map's results.
         token = uuid.uuid4().hex
-        futures = [
-            self._client.submit(
-                fn, *a, pure=False, retries=self.retries, key=f"{fn.__name__}-{token}-{i}"
-            )
-            for i, a in enumerate(args)
-        ]
-        for fut in futures:
-            yield fut.result()
+        task = f"submitting {len(args)} {fn.__name__} tasks"
+        try:
+            futures = [
+                self._client.submit(
+                    fn, *a, pure=False, retries=self.retries, key=f"{fn.__name__}-{token}-{i}"
+                )
+                for i, a in enumerate(args)
+            ]
+            for i, fut in enumerate(futures):
+                task = f"{fn.__name__} task {i + 1} of {len(args)}"
+                yield fut.result()
+        except KilledWorker:
+            # Dask gives up on a task once every worker that ran it died.
+            raise WorkerError(
+                f"{task} on {self.name} was lost with every worker that ran it (likely out "
+                "of memory or killed) and Dask's retries are exhausted; nothing half-written "
+                "is visible: rerun the same command to finish the job, with more memory per "
+                "worker if it is short"
+            ) from None
+        except (FutureCancelledError, ClosedClientError, CommClosedError) as exc:
+            self._connection_lost = True
+            reason = getattr(exc, "reason", None) or type(exc).__name__
+            raise WorkerError(
+                f"{task} on {self.name} stopped: the connection to the Dask scheduler was "
+                f"lost ({reason}); nothing half-written is visible: check the scheduler, "
+                "then rerun the same command to finish the job"
+            ) from None
 
     def close(self) -> None:
-        self._client.close()
+        if not self._connection_lost:
+            self._client.close()
+            return
+        # The client still tries to reconnect; closing cancels that, which distributed
+        # logs as an error with a traceback after the run's one error line.
+        client_log = logging.getLogger("distributed.client")
+        level = client_log.level
+        client_log.setLevel(logging.CRITICAL)
+        try:
+            self._client.close()
+        finally:
+            client_log.setLevel(level)
 
 
 def _probe_scheduler(address: str, timeout_s: float) -> None:

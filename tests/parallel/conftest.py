@@ -28,3 +28,14 @@ def fresh_dask_cluster(tmp_path: Path) -> Iterator[DaskCluster]:
         yield cluster
     finally:
         stop_cluster(cluster)
+
+
+@pytest.fixture
+def fragile_dask_cluster(tmp_path: Path) -> Iterator[DaskCluster]:
+    """A cluster of its own whose scheduler gives up on a task at its first worker death
+    (KilledWorker at once, as after Dask's retries)."""
+    cluster = start_cluster(tmp_path / "dask", allowed_failures=0)
+    try:
+        yield cluster
+    finally:
+        stop_cluster(cluster)

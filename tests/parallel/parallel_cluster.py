@@ -30,8 +30,10 @@ class DaskCluster:
         return [w.pid for w in self.workers]
 
 
-def _spawn(args: list[str], log: Path, cwd: Path | None = None) -> subprocess.Popen[bytes]:
-    env = dict(os.environ)
+def _spawn(
+    args: list[str], log: Path, cwd: Path | None = None, env_extra: dict[str, str] | None = None
+) -> subprocess.Popen[bytes]:
+    env = {**os.environ, **(env_extra or {})}
     env["PYTHONPATH"] = os.pathsep.join([str(HERE), *filter(None, [env.get("PYTHONPATH")])])
     env.pop("DASK_SCHEDULER_ADDRESS", None)
     with log.open("wb") as out:
@@ -72,7 +74,11 @@ def stop_processes(procs: list[subprocess.Popen[bytes]]) -> None:
             proc.wait(timeout=15)
 
 
-def start_cluster(folder: Path, n_workers: int = 2) -> DaskCluster:
+def start_cluster(
+    folder: Path, n_workers: int = 2, *, allowed_failures: int | None = None
+) -> DaskCluster:
+    """The cluster; ``allowed_failures``: how many worker deaths a task survives before
+    the scheduler gives up on it (KilledWorker; Dask's default is 3)."""
     from distributed import Client
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -91,6 +97,11 @@ def start_cluster(folder: Path, n_workers: int = 2) -> DaskCluster:
             "600",
         ],
         folder / "scheduler.log",
+        env_extra=(
+            None
+            if allowed_failures is None
+            else {"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": str(allowed_failures)}
+        ),
     )
     cluster = DaskCluster(address="", scheduler=scheduler)
     try:

@@ -1,11 +1,13 @@
 """`rdbev_data.parallel`: serial, process pool and a real Dask cluster give the same
 results in submission order; a worker killed mid-task loses nothing (Dask retries it,
-a process pool stops with one clear error); `make_executor` picks the executor and
-refuses bad settings with one clear error."""
+a process pool stops with one clear error); a task Dask gives up on or a lost
+scheduler is one clear error; `make_executor` picks the executor and refuses bad
+settings with one clear error."""
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import socket
@@ -17,6 +19,13 @@ from pathlib import Path
 
 import pytest
 from parallel_cluster import DaskCluster
+from parallel_fakes import (
+    client_closed,
+    comm_closed,
+    killed_worker,
+    scheduler_lost,
+    use_fake_client,
+)
 from parallel_tasks import digest, fail_on, kill_self, pid_after, write_result
 
 from rdbev_data.errors import ConfigError, RdbevError, WorkerError
@@ -158,6 +167,58 @@ def test_missing_dask_extra(monkeypatch: pytest.MonkeyPatch) -> None:
         make_executor(scheduler="tcp://h:1")
 
 
+_STOPPED = (
+    r"nothing half-written is visible: check the scheduler, then rerun the same command to "
+    "finish the job"
+)
+
+
+@pytest.mark.parametrize(
+    ("make_error", "on_submit", "match"),
+    [
+        (
+            killed_worker,
+            False,
+            r"^digest task 2 of 3 on dask\(tcp://h:1\) was lost with every worker that ran it "
+            r"\(likely out of memory or killed\) and Dask's retries are exhausted; nothing "
+            r"half-written is visible: rerun the same command to finish the job",
+        ),
+        (
+            scheduler_lost,
+            False,
+            r"^digest task 2 of 3 on dask\(tcp://h:1\) stopped: the connection to the Dask "
+            r"scheduler was lost \(scheduler-connection-lost\); " + _STOPPED,
+        ),
+        (comm_closed, False, r"^digest task 2 of 3 .* lost \(CommClosedError\); " + _STOPPED),
+        (
+            client_closed,
+            True,
+            r"^submitting 3 digest tasks on dask\(tcp://h:1\) stopped: .* lost "
+            r"\(ClosedClientError\); " + _STOPPED,
+        ),
+    ],
+)
+def test_dask_cluster_gone_is_one_worker_error(
+    monkeypatch: pytest.MonkeyPatch, make_error: object, on_submit: bool, match: str
+) -> None:
+    """What distributed raises when it gives up on a task or loses the scheduler is a
+    :class:`WorkerError` (one CLI line), not a traceback (a Client stand-in; the real
+    cluster versions are in TestDaskCluster)."""
+    pytest.importorskip("distributed")
+    client = use_fake_client(monkeypatch, make_error, fail_at=1, on_submit=on_submit)  # type: ignore[arg-type]
+    executor = make_executor(scheduler="tcp://h:1")
+    results = executor.map(digest, [(seed, 5) for seed in range(3)])
+    if not on_submit:
+        assert next(results) == digest(0, 5)
+    with pytest.raises(WorkerError, match=match) as caught:
+        next(results)
+    assert caught.value.__cause__ is None and caught.value.__suppress_context__
+    client_log = logging.getLogger("distributed.client")
+    level = client_log.level
+    executor.close()
+    assert client.closed == 1 and client_log.level == level
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(240)
 class TestDaskCluster:
@@ -219,6 +280,35 @@ class TestDaskCluster:
         results = executor.map(fail_on, [(1, 2), (2, 2)])
         assert next(results) == 10
         with pytest.raises(ValueError, match="task 2 refuses to run"):
+            next(results)
+
+    def test_task_dask_gives_up_on_is_one_worker_error(
+        self, fragile_dask_cluster: DaskCluster, executors: list[Executor]
+    ) -> None:
+        executor = make_executor(scheduler=fragile_dask_cluster.address, connect_timeout_s=30)
+        executors.append(executor)
+        with pytest.raises(
+            WorkerError,
+            match=r"kill_self task 1 of 1 on dask\(.*\) was lost with every worker that ran "
+            r"it \(likely out of memory or killed\) and Dask's retries are exhausted",
+        ):
+            list(executor.map(kill_self, [(1,)]))
+
+    def test_lost_scheduler_is_one_worker_error(
+        self, fresh_dask_cluster: DaskCluster, executors: list[Executor]
+    ) -> None:
+        cluster = fresh_dask_cluster
+        executor = make_executor(scheduler=cluster.address, connect_timeout_s=30)
+        executors.append(executor)
+        results = executor.map(pid_after, [(0.0,), (5.0,)])
+        assert next(results) in cluster.worker_pids
+        cluster.scheduler.kill()
+        cluster.scheduler.wait(timeout=10)
+        with pytest.raises(
+            WorkerError,
+            match=r"pid_after task 2 of 2 on dask\(.*\) stopped: the connection to the Dask "
+            r"scheduler was lost \(scheduler-connection-lost\)",
+        ):
             next(results)
 
     def test_killed_worker_task_is_retried_on_the_other(

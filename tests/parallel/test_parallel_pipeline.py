@@ -21,6 +21,7 @@ from click.testing import CliRunner
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ingest"))
 
 from ingest_logs import small_rig, write_log, write_rig  # noqa: E402
+from parallel_fakes import killed_worker, scheduler_lost, use_fake_client  # noqa: E402
 from rdbev_cli.main import cli  # noqa: E402
 
 from rdbev_data.errors import WorkerError  # noqa: E402
@@ -153,6 +154,31 @@ def test_ingest_cli_on_dask_with_relative_paths(tmp_path, dask_cluster, monkeypa
     for name in ("serial.zarr", "cluster.zarr"):
         build_labels(work / name, 2.0)
     _assert_same(_content(work / "serial.zarr"), _content(work / "cluster.zarr"))
+
+
+@pytest.mark.parametrize(
+    ("make_error", "message"),
+    [
+        (killed_worker, "was lost with every worker that ran it"),
+        (scheduler_lost, "the connection to the Dask scheduler was lost"),
+    ],
+)
+def test_ingest_cli_cluster_gone_is_one_error_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, make_error: Any, message: str
+) -> None:
+    """A recording Dask gave up on, or a lost scheduler, ends ``rdbev ingest
+    --scheduler`` with one error line (a Client stand-in fails the second task)."""
+    pytest.importorskip("distributed")
+    use_fake_client(monkeypatch, make_error, fail_at=1)
+    logs = [str(p) for p in _logs(tmp_path, n=2)]
+    out = tmp_path / "ds.zarr"
+    rig = str(write_rig(tmp_path / "rig.toml"))
+    args = ["ingest", *logs, "--rig", rig, "-o", str(out), "--scheduler", "tcp://h:1"]
+    result = CliRunner().invoke(cli, args)
+    line = _one_error_line(result)
+    assert line.startswith("error: ingest_recording task 2 of 2 on dask(tcp://h:1)"), line
+    assert message in line and "rerun the same command to finish the job" in line
+    assert validate_dataset(out) != []  # not finalized: the rerun finishes it
 
 
 def _our_child(pid: int) -> bool:
