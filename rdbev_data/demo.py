@@ -32,14 +32,17 @@ class DemoOptions:
     """What the demo simulates and trains.  ``full`` uses the default (3.2M) model on a
     GPU when one is present; otherwise the tiny preset trains on the CPU.
 
-    ``input_norm`` "frame" (one scale per frame and chirp) rather than the paper's
-    per-RD-cell RMS normalisation: the per-cell form divides out every cell's strength,
-    so only inter-antenna phase is left to tell a target from noise, and the tiny model
-    did not learn that within a few CPU minutes (val AP stayed near the random prior in
-    our runs); with "frame" it reached the range-energy baseline's AP in that budget.
-    ``rdbev train --input-norm rms`` is the paper's setting and the model's default."""
+    ``input_norm`` "log" (the paper's per-RD-cell normalisation, each cell then scaled
+    by its log strength) and ``augment`` "mirror" (left-right mirrored samples) rather
+    than the paper's plain per-cell form without augmentation: the plain form divides
+    out every cell's strength, so only inter-antenna phase is left to tell a target from
+    noise, and the tiny model did not learn that within a few CPU minutes (val AP near
+    the random prior in our runs).  Six sequences rather than four: two val sequences
+    make the table less the luck of one scene, and four train scenes generalise better
+    (measurements in the README).  ``rdbev train --input-norm rms --augment none`` is
+    the paper's setting and the model's default."""
 
-    sequences: int = 4
+    sequences: int = 6
     seconds: float = 8.0
     seed: int = 0
     res_m: float = 0.5
@@ -48,7 +51,8 @@ class DemoOptions:
     device: str = "cpu"
     batch_size: int = 4
     lr: float = 1e-3
-    input_norm: str = "frame"
+    input_norm: str = "log"
+    augment: str = "mirror"
     full: bool = False
 
 
@@ -179,6 +183,7 @@ def run_demo(
             lr=options.lr,
             seed=options.seed,
             input_norm=options.input_norm,
+            augment=options.augment,
             device="auto" if options.full else options.device,
             resume=(run_dir / "checkpoint.pt").is_file(),
             progress=False,

@@ -36,17 +36,31 @@ AMP_MODES = ("auto", "none", "bf16", "fp16")
 # with probability 1/2.
 AUGMENTS = ("none", "mirror")
 
+# How both presets reach the BEV grid: the RD encoder halves Doppler at every stage but
+# range only twice (200 gates -> 50, about 1.2 m each), a dense per-range-row projection
+# gives 16 features at each of the W / 4 lateral BEV positions (where what the channels
+# say about the angle can be placed), and the decoder starts at (H, W) / 4.  The widths below
+# were chosen with it; ModelConfig's own defaults (range halved at every stage, a
+# bilinear resize, the decoder from an eighth) are the first design, kept so that its
+# checkpoints still load.
+_PROJECTION: dict[str, Any] = {
+    "range_strides": (2, 2, 1, 1, 1),
+    "projection_channels": 16,
+    "bev_start_div": 4,
+}
+
 # Channel widths per preset.  "default" gives about 3.2M trainable parameters (the
-# paper's model size, pinned by a test); "tiny" about 0.1M, to train on a CPU in minutes.
+# paper's model size, pinned by a test); "tiny" about 0.35M, to train on a CPU in minutes.
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {
         "mix_channels": 32,
         "feature_channels": 32,
         "fused_channels": 48,
         "encoder_channels": (48, 96, 128, 192),
-        "latent_channels": 256,
+        "latent_channels": 224,
         "decoder_channels": (160, 128, 64, 32),
         "refine_blocks": 2,
+        **_PROJECTION,
     },
     "tiny": {
         "mix_channels": 8,
@@ -56,6 +70,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "latent_channels": 64,
         "decoder_channels": (48, 32, 16, 8),
         "refine_blocks": 1,
+        **_PROJECTION,
     },
 }
 
@@ -83,6 +98,13 @@ class ModelConfig:
     over all cells and antennas, which keeps the relative strength of cells as well) or
     "log" (the paper's per-cell form, then each cell scaled by the log of its strength
     against the chirp's mean: phases as with "rms", strength on a compressed scale).
+    ``range_strides``: the range stride (1 or 2) of each RD encoder stage and of the
+    latent (Doppler is halved at every one); ``projection_channels``: 0 for a bilinear
+    resize of the RD latent onto the BEV grid, P > 0 for a dense per-range-row map of all
+    channels and Doppler columns to P channels at each lateral BEV position;
+    ``bev_start_div``: the decoder starts at (H, W) / bev_start_div and doubles per stage
+    (never past (H, W)).  The presets set these (see ``_PROJECTION``); the defaults here
+    are the first design, which old checkpoints were trained with.
     ``n_chirps, n_rx, n_range, n_doppler`` give the stored cube shape the model
     reads; ``grid`` the BEV grid it writes (``grid.shape`` = output (H, W)).
     """
@@ -102,6 +124,9 @@ class ModelConfig:
     latent_channels: int = 256
     decoder_channels: tuple[int, ...] = (160, 128, 64, 32)
     refine_blocks: int = 2
+    range_strides: tuple[int, ...] = (2, 2, 2, 2, 2)
+    projection_channels: int = 0
+    bev_start_div: int = 8
     grid: GridSpec = field(default_factory=GridSpec)
 
     def __post_init__(self) -> None:
@@ -135,6 +160,19 @@ class ModelConfig:
             )
         if self.refine_blocks < 0:
             raise ModelError(f"refine_blocks = {self.refine_blocks!r} must be >= 0")
+        if len(self.range_strides) != len(self.encoder_channels) + 1 or not set(
+            self.range_strides
+        ) <= {1, 2}:
+            raise ModelError(
+                f"range_strides = {self.range_strides!r} must give 1 or 2 for each of the "
+                f"{len(self.encoder_channels)} encoder stages and the latent"
+            )
+        if self.projection_channels < 0:
+            raise ModelError(
+                f"projection_channels = {self.projection_channels!r} must be >= 0 (0: resize)"
+            )
+        if self.bev_start_div < 1 or self.bev_start_div & (self.bev_start_div - 1):
+            raise ModelError(f"bev_start_div = {self.bev_start_div!r} must be a power of 2")
 
     @property
     def res_key(self) -> str:
@@ -150,6 +188,7 @@ class ModelConfig:
         out = dataclasses.asdict(self)
         out["encoder_channels"] = list(self.encoder_channels)
         out["decoder_channels"] = list(self.decoder_channels)
+        out["range_strides"] = list(self.range_strides)
         out["grid"] = dataclasses.asdict(self.grid)
         return out
 
@@ -163,7 +202,7 @@ class ModelConfig:
         try:
             if "grid" in kwargs:
                 kwargs["grid"] = GridSpec(**kwargs["grid"])
-            for key in ("encoder_channels", "decoder_channels"):
+            for key in ("encoder_channels", "decoder_channels", "range_strides"):
                 if key in kwargs:
                     kwargs[key] = tuple(int(v) for v in kwargs[key])
             return cls(**kwargs)

@@ -11,14 +11,21 @@ tensor (2 chirps, 2 n_rx, R, D), channels ``[re rx0..rx7, im rx0..rx7]`` per chi
 3. a 1x1 Rx->K mixing conv, the same weights for both chirps;
 4. a per-chirp feature extractor (two 3x3 convs), shared by both chirps;
 5. concatenation of the two chirps + 1x1 fusion conv;
-6. an RD encoder: per width a stride-2 3x3 conv and a 3x3 conv (200x128 -> 13x8);
-7. a BEV projection encoder-decoder: a stride-2 conv to a small latent plus a global
-   context term (1x1 conv of its spatial mean, added everywhere), a bilinear resize to
-   the coarsest BEV size, two coordinate channels (cell x and y scaled to [-1, 1]) so
-   that the translation-equivariant decoder can place what the channels encode (the
-   angle, from the inter-antenna phase) at a BEV position, then per decoder width a
-   bilinear resize to the next BEV size (ceil(H / 2^k), ceil(W / 2^k), ending at exactly
-   (H, W)) and two 3x3 convs;
+6. an RD encoder: per width a 3x3 conv with stride (range_strides[k], 2) and a 3x3
+   conv; with the presets' strides (2, 2, 1, 1 and 1 for the latent) 200 x 128 RD cells
+   become 50 range rows (about 1.2 m each) x 4 Doppler columns;
+7. a BEV projection encoder-decoder: a strided conv to a small latent plus a global
+   context term (1x1 conv of its spatial mean, added everywhere); then (presets) a dense
+   projection: per range row one 1x1 map of all channels and Doppler columns to
+   ``projection_channels`` features at each of the W / 4 lateral BEV positions, which is
+   where the network can put what the channels encode (the angle, from the
+   inter-antenna phase) at a lateral position; a bilinear resize of the range axis to
+   H / 4 rows; two coordinate channels (cell x and y scaled to [-1, 1]); then per
+   decoder width a bilinear resize to the next BEV size ((H, W) / 4, / 2, / 1, / 1) and
+   two 3x3 convs.  (``projection_channels=0``, ``bev_start_div=8`` and range stride 2
+   everywhere is the first design: a 7 x 4 latent resized onto (H, W) / 8, whose 9 m
+   range rows left the tiny model below the range-energy baseline on held-out
+   simulations; it stays for old checkpoints);
 8. residual BEV refinement blocks and a 1x1 head giving one occupancy logit per cell.
 
 Every conv is followed by GroupNorm and SiLU (GroupNorm because batches are small).
@@ -81,7 +88,9 @@ def _groups(channels: int) -> int:
 class ConvBlock(nn.Sequential):
     """k x k conv (no bias) + GroupNorm + SiLU."""
 
-    def __init__(self, c_in: int, c_out: int, kernel: int = 3, stride: int = 1) -> None:
+    def __init__(
+        self, c_in: int, c_out: int, kernel: int = 3, stride: int | tuple[int, int] = 1
+    ) -> None:
         super().__init__(
             nn.Conv2d(c_in, c_out, kernel, stride=stride, padding=kernel // 2, bias=False),
             nn.GroupNorm(_groups(c_out), c_out),
@@ -121,16 +130,39 @@ class RdBevNet(nn.Module):
         self.fusion = ConvBlock(2 * c.feature_channels, c.fused_channels, kernel=1)
         stages: list[nn.Module] = []
         width = c.fused_channels
-        for out in c.encoder_channels:
-            stages += [ConvBlock(width, out, stride=2), ConvBlock(out, out)]
+        strides = [(r, 2) for r in c.range_strides]
+        for out, stride in zip(c.encoder_channels, strides, strict=False):
+            stages += [ConvBlock(width, out, stride=stride), ConvBlock(out, out)]
             width = out
         self.rd_encoder = nn.Sequential(*stages)
         self.latent = nn.Sequential(
-            ConvBlock(width, c.latent_channels, stride=2),
+            ConvBlock(width, c.latent_channels, stride=strides[-1]),
             ConvBlock(c.latent_channels, c.latent_channels),
         )
         self.context = nn.Conv2d(c.latent_channels, c.latent_channels, 1)
-        width = c.latent_channels + 2  # + coordinate channels
+        height, width_cells = c.grid.shape
+        n = len(c.decoder_channels)
+        self.bev_sizes = [
+            (
+                math.ceil(height / max(1, c.bev_start_div >> k)),
+                math.ceil(width_cells / max(1, c.bev_start_div >> k)),
+            )
+            for k in range(n)
+        ]
+        self.projection: nn.Module | None = None
+        width = c.latent_channels
+        if c.projection_channels:
+            doppler = c.n_doppler
+            for _ in strides:
+                doppler = math.ceil(doppler / 2)
+            lateral = c.projection_channels * self.bev_sizes[0][1]
+            self.projection = nn.Sequential(
+                nn.Conv1d(c.latent_channels * doppler, lateral, 1, bias=False),
+                nn.GroupNorm(_groups(lateral), lateral),
+                nn.SiLU(inplace=True),
+            )
+            width = c.projection_channels
+        width += 2  # + coordinate channels
         self.decoder = nn.ModuleList()
         for out in c.decoder_channels:
             self.decoder.append(nn.Sequential(ConvBlock(width, out), ConvBlock(out, out)))
@@ -139,12 +171,6 @@ class RdBevNet(nn.Module):
         self.head = nn.Conv2d(width, 1, 1)
         if self.head.bias is not None:
             nn.init.constant_(self.head.bias, -math.log((1 - _PRIOR_P) / _PRIOR_P))
-        height, width_cells = c.grid.shape
-        n = len(c.decoder_channels)
-        self.bev_sizes = [
-            (math.ceil(height / 2 ** (n - 1 - k)), math.ceil(width_cells / 2 ** (n - 1 - k)))
-            for k in range(n)
-        ]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         c = self.config
@@ -157,6 +183,8 @@ class RdBevNet(nn.Module):
         feats = feats.reshape(batch, 2 * c.feature_channels, r, d)
         z = self.latent(self.rd_encoder(self.fusion(feats)))
         z = z + self.context(z.mean(dim=(2, 3), keepdim=True))
+        if self.projection is not None:
+            z = self._project(z)
         z = F.interpolate(z, size=self.bev_sizes[0], mode="bilinear", align_corners=False)
         z = torch.cat([z, _coordinates(z)], dim=1)
         for size, stage in zip(self.bev_sizes, self.decoder, strict=True):
@@ -164,6 +192,15 @@ class RdBevNet(nn.Module):
                 z = F.interpolate(z, size=size, mode="bilinear", align_corners=False)
             z = stage(z)
         return self.head(self.refine(z)).squeeze(1)
+
+    def _project(self, z: torch.Tensor) -> torch.Tensor:
+        """(B, C, R', D') -> (B, P, R', W0): per range row, one 1x1 map of all channels
+        and Doppler columns to P channels at each of the W0 lateral BEV positions."""
+        batch, channels, rows, cols = z.shape
+        p = self.config.projection_channels
+        flat = z.permute(0, 1, 3, 2).reshape(batch, channels * cols, rows)
+        lateral = self.projection(flat)  # type: ignore[misc]
+        return lateral.reshape(batch, p, -1, rows).permute(0, 1, 3, 2)
 
 
 def _coordinates(z: torch.Tensor) -> torch.Tensor:

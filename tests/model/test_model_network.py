@@ -23,12 +23,31 @@ def test_default_parameter_count_is_pinned() -> None:
     # The paper's model has about 3.2M trainable parameters.  This number changes only
     # with a deliberate change of the default widths (then update it and say why).
     n = count_parameters(build_model(model_config("default")))
-    assert n == 3_210_657
+    assert n == 3_201_985
     assert abs(n - 3.2e6) / 3.2e6 < 0.10
+    for res in (0.4, 0.35):  # the lateral projection grows with the grid's width
+        n = count_parameters(build_model(model_config("default", res_m=res)))
+        assert abs(n - 3.2e6) / 3.2e6 < 0.10
 
 
-def test_tiny_preset_is_small() -> None:
-    assert count_parameters(build_model(model_config("tiny"))) < 250_000
+@pytest.mark.parametrize("res", sorted(GRID_SHAPES))
+def test_tiny_preset_is_small(res: float) -> None:
+    assert count_parameters(build_model(model_config("tiny", res_m=res))) < 450_000
+
+
+def test_first_design_still_builds_from_old_checkpoint_configs() -> None:
+    # Checkpoints written before range_strides / projection_channels / bev_start_div
+    # existed lack those keys: they rebuild the first design (7 x 4 latent resized
+    # onto (H, W) / 8), with the parameter count the tiny preset had then.
+    old = model_config("tiny").to_dict()
+    for key in ("range_strides", "projection_channels", "bev_start_div"):
+        del old[key]
+    old["latent_channels"] = 64
+    model = build_model(ModelConfig.from_dict(old)).eval()
+    assert model.projection is None and model.bev_sizes[0] == (15, 19)
+    assert count_parameters(model) == 216_841
+    with torch.no_grad():
+        assert tuple(model(torch.randn(1, 2, 16, 200, 128)).shape) == (1, 120, 152)
 
 
 @pytest.mark.parametrize("preset", ["default", "tiny"])
@@ -179,6 +198,10 @@ def test_model_ignores_the_absent_chirp(chirps: str, absent: int) -> None:
         ({"n_rx": 0}, "n_rx = 0"),
         ({"encoder_channels": ()}, "encoder_channels"),
         ({"decoder_channels": (8, 0)}, "decoder_channels"),
+        ({"range_strides": (2, 2)}, "range_strides"),
+        ({"range_strides": (2, 2, 3, 1, 1)}, "range_strides"),
+        ({"projection_channels": -1}, "projection_channels"),
+        ({"bev_start_div": 3}, "bev_start_div"),
         ({"refine_blocks": -1}, "refine_blocks"),
     ],
 )
