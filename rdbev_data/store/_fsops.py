@@ -35,6 +35,7 @@ __all__ = [
     "publish",
     "read_node_attrs",
     "remove_leftovers",
+    "remove_stale_temp_files",
     "remove_tree",
     "write_json",
 ]
@@ -112,6 +113,25 @@ def remove_leftovers(folder: Path, match: str = "") -> list[str]:
         if _alive(_owner(entry)):
             continue
         shutil.rmtree(entry, ignore_errors=True)
+        removed.append(entry.name)
+    return removed
+
+
+def remove_stale_temp_files(folder: Path, name: str) -> list[str]:
+    """Remove ``.tmp-<name>-<pid>`` files in ``folder`` (written by ``write_index`` and
+    the like, then renamed into place) whose writer process on this host is gone.
+    Returns the names removed."""
+    removed: list[str] = []
+    if not folder.is_dir():
+        return removed
+    prefix = f"{TEMP_PREFIX}{name}-"
+    for entry in sorted(folder.iterdir()):
+        pid_text = entry.name[len(prefix) :]
+        if not entry.name.startswith(prefix) or not pid_text.isdigit() or not entry.is_file():
+            continue
+        if _alive({"host": socket.gethostname(), "pid": int(pid_text)}):
+            continue
+        entry.unlink(missing_ok=True)
         removed.append(entry.name)
     return removed
 

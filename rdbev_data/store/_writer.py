@@ -48,6 +48,7 @@ from ._fsops import (
     publish,
     read_node_attrs,
     remove_leftovers,
+    remove_stale_temp_files,
     remove_tree,
     write_json,
 )
@@ -159,8 +160,10 @@ class DatasetWriter:
                 # or interrupted run changes nothing they see.
                 root.attrs[ROOT_KEY] = record
             root.require_group(SEQUENCES)
-        self.removed_leftovers = remove_leftovers(self.path / SEQUENCES) + remove_leftovers(
-            self.path, match=f"{_STAGING}-"
+        self.removed_leftovers = (
+            remove_leftovers(self.path / SEQUENCES)
+            + remove_leftovers(self.path, match=f"{_STAGING}-")
+            + remove_stale_temp_files(self.path, INDEX_FILE)
         )
 
     def _existing_record(self, overwrite: bool) -> dict[str, Any] | None:
@@ -422,8 +425,9 @@ def _finish_commit(path: Path, staging: Path) -> None:
         record = journal["record"]
     except (OSError, ValueError, KeyError, TypeError, DatasetError) as exc:
         raise DatasetError(
-            f"{journal_path}: unreadable commit journal of a replace ({exc}); remove "
-            f"{staging} to keep the dataset as it was, then rerun the ingest"
+            f"{journal_path}: unreadable commit journal of a replace ({exc}); sequences it "
+            f"already swapped have their old version in {staging} (named {OLD_PREFIX}<id>): "
+            f"move those back into {path / SEQUENCES}, remove {staging}, then rerun the ingest"
         ) from None
     problems = schema_problems(record, "dataset", f"{journal_path} record")
     if problems:

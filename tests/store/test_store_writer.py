@@ -289,6 +289,20 @@ def test_live_writers_temp_groups_are_kept(tmp_path: Path, small_rig: RigConfig)
     assert writer.removed_leftovers == [".tmp-dead-2"] and live.exists() and not dead.exists()
 
 
+def test_a_killed_index_writes_temp_file_is_removed(tmp_path: Path, small_rig: RigConfig) -> None:
+    path = tmp_path / "d.zarr"
+    new_writer(path, small_rig)
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()  # its pid is now free: a writer killed while writing the index
+    stale = path / f".tmp-index.parquet-{gone.pid}"
+    live = path / f".tmp-index.parquet-{os.getppid()}"
+    stale.write_bytes(b"PAR1 half")
+    live.write_bytes(b"PAR1 busy")
+    writer = new_writer(path, small_rig)
+    assert stale.name in writer.removed_leftovers and not stale.exists()
+    assert live.exists() and live.name not in writer.removed_leftovers
+
+
 def test_a_second_writer_keeps_an_open_sequence(tmp_path: Path, small_rig: RigConfig) -> None:
     path = tmp_path / "d.zarr"
     writer = new_writer(path, small_rig)
