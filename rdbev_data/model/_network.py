@@ -24,7 +24,7 @@ tensor (2 chirps, 2 n_rx, R, D), channels ``[re rx0..rx7, im rx0..rx7]`` per chi
    decoder width a bilinear resize to the next BEV size ((H, W) / 4, / 2, / 1, / 1) and
    two 3x3 convs.  (``projection_channels=0``, ``bev_start_div=8`` and range stride 2
    everywhere is the first design: a 7 x 4 latent resized onto (H, W) / 8, whose 9 m
-   range rows left the tiny model below the range-energy baseline on held-out
+   range rows left the tiny model below the range-energy baseline on three of five
    simulations; it stays for old checkpoints);
 8. residual BEV refinement blocks and a 1x1 head giving one occupancy logit per cell.
 
