@@ -13,6 +13,7 @@ Layout of ``OUT_DIR``: ``sim/`` (raw logs, rig.toml, truth), ``dataset.zarr``,
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -170,8 +171,13 @@ def run_demo(
         history = run_dir / "history.json"
         if history.is_file():
             done = json.loads(history.read_text())
-            epochs = done.get("epochs", done) if isinstance(done, dict) else done
-            if isinstance(epochs, list) and len(epochs) >= options.epochs:
+            if not _same_run(done, options, preset):
+                # An earlier demo trained with other settings (another version or other
+                # options): its run and predictions are redone, not resumed.
+                log(f"[train] {run_dir} was trained with other settings; training again")
+                shutil.rmtree(run_dir)
+                shutil.rmtree(model_preds, ignore_errors=True)
+            elif len(done["epochs"]) >= options.epochs:
                 return False
         train(
             dataset,
@@ -233,6 +239,25 @@ def run_demo(
         + "\n"
     )
     return result
+
+
+def _same_run(history: Any, options: DemoOptions, preset: str) -> bool:
+    """Whether a run's ``history.json`` was started with the settings of ``options``."""
+    try:
+        model, tcfg = history["model_config"], history["train_config"]
+        return bool(
+            isinstance(history["epochs"], list)
+            and model["preset"] == preset
+            and model["input_norm"] == options.input_norm
+            and model["grid"]["res_m"] == options.res_m
+            and tcfg["epochs"] == options.epochs
+            and tcfg["batch_size"] == options.batch_size
+            and tcfg["lr"] == options.lr
+            and tcfg["seed"] == options.seed
+            and tcfg.get("augment", "none") == options.augment
+        )
+    except (KeyError, TypeError):
+        return False
 
 
 def _qualitative(dataset: Path, preds: Path, res_m: float, figures: Path) -> list[str]:

@@ -36,3 +36,12 @@ def test_demo_runs_and_reuses(tmp_path) -> None:
     assert again.exit_code == 0, again.output
     steps = json.loads((out / "results.json").read_text())["steps"]
     assert set(steps.values()) == {"reused"}
+    # other training settings (another --epochs, or a run of an older version) train
+    # and predict again instead of failing on the old checkpoint
+    more = CliRunner().invoke(cli, [*args[:-1], "2"])
+    assert more.exit_code == 0, more.output
+    assert "trained with other settings; training again" in more.output
+    steps = json.loads((out / "results.json").read_text())["steps"]
+    assert steps["train"] == steps["predict"] == "done" and steps["simulate"] == "reused"
+    history = json.loads((out / "runs" / "tiny" / "history.json").read_text())
+    assert len(history["epochs"]) == 2
