@@ -1,7 +1,8 @@
 """Reproduce the paper's ablation tables: chirp configuration, RD structure, resolution.
 
     python examples/paper_tables.py drive.zarr --out runs/paper --epochs 50
-    python examples/paper_tables.py sim.zarr --out /tmp/paper --preset tiny --epochs 4 --device cpu
+    python examples/paper_tables.py sim.zarr --out /tmp/paper --preset tiny --epochs 4 --device cpu \
+        --input-norm log --augment mirror      # the demo's settings
 
 The dataset needs labels at 0.5, 0.4 and 0.35 m (``rdbev labels DATASET --res 0.4`` ...).
 Seven runs, each trained, predicted on the val split and evaluated with
@@ -78,6 +79,8 @@ def run_all(args: argparse.Namespace, names: Sequence[str]) -> dict[str, Any]:
             preset=args.preset,
             chirps=chirps,
             rd_ablation=rd_ablation,
+            input_norm=args.input_norm,
+            augment=args.augment,
             epochs=args.epochs,
             batch_size=args.batch_size,
             lr=args.lr,
@@ -130,6 +133,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch-size", type=int, default=4)
     parser.add_argument("--lr", type=float, default=1e-4)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--input-norm", default="rms", choices=["rms", "frame", "log"], help="rms: the paper"
+    )
+    parser.add_argument(
+        "--augment", default="none", choices=["none", "mirror"], help="none: the paper"
+    )
     parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     parser.add_argument("--workers", type=int, default=0)
     parser.add_argument("--quiet", action="store_true", help="no progress bars")

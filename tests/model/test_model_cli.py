@@ -218,6 +218,10 @@ def test_paper_tables_example(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
         "1",
         "--device",
         "cpu",
+        "--input-norm",
+        "log",
+        "--augment",
+        "mirror",
         "--quiet",
     ]
     assert example.main(args) == 0
@@ -235,6 +239,7 @@ def test_paper_tables_example(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
         assert text in out
     tables = json.loads((tmp_path / "paper" / "tables.json").read_text())
     assert len(tables["runs"]) == 7
+    assert tables["settings"]["augment"] == "mirror" and tables["settings"]["input_norm"] == "log"
     mtimes = {
         p: p.stat().st_mtime_ns for p in (tmp_path / "paper" / "runs").glob("*/checkpoint.pt")
     }
