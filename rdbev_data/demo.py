@@ -47,7 +47,7 @@ class DemoOptions:
     seconds: float = 8.0
     seed: int = 0
     res_m: float = 0.5
-    epochs: int = 6
+    epochs: int = 10
     preset: str = "tiny"
     device: str = "cpu"
     batch_size: int = 4
