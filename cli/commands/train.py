@@ -66,6 +66,13 @@ from .._common import echo_json, reports_errors
     help="Write the run summary with its history as JSON to FILE ('-': stdout).",
 )
 @click.option(
+    "--storage-option",
+    "storage_option",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="fsspec option for a URL dataset (repeatable), e.g. anon=true.",
+)
+@click.option(
     "-o",
     "--out",
     "run_dir",
@@ -92,6 +99,7 @@ def command(
     resume: bool,
     no_progress: bool,
     json_path: str | None,
+    storage_option: tuple[str, ...],
     run_dir: str,
 ) -> None:
     """Train the RD-to-BEV model on DATASET's train split, validating on val each epoch.
@@ -107,9 +115,12 @@ def command(
       rdbev train drive.zarr --chirps B --preset tiny --epochs 5 --device cpu -o runs/b
       rdbev train drive.zarr --rd-ablation doppler --res 0.4 -o runs/doppler
       rdbev train drive.zarr -o runs/ab --resume
+      rdbev train https://host/drive.zarr --preset tiny -o runs/remote
     """
     from rdbev_data.model import train
+    from rdbev_data.store import parse_storage_options
 
+    options = parse_storage_options(storage_option) or None
     result = train(
         dataset,
         run_dir,
@@ -128,6 +139,7 @@ def command(
         workers=workers,
         resume=resume,
         progress=not no_progress,
+        storage_options=options,
     )
     if json_path:
         echo_json(result.to_dict(), json_path)

@@ -145,3 +145,38 @@ def test_remote_predictions_corrupt_or_not_consolidated(served: tuple[Server, Pa
         open_predictions(server.url("old_preds.zarr"))
     with pytest.raises(EvalError, match="nothing.zarr: no predictions store here"):
         open_predictions(server.url("nothing.zarr"))
+
+
+@pytest.mark.timeout(300)
+def test_remote_train_equals_local(served: tuple[Server, Path], tmp_path: Path) -> None:
+    """`rdbev train URL` reads the torch Dataset over HTTP: the same run as from disk."""
+    torch = pytest.importorskip("torch")
+    server, folder = served
+    ds = open_dataset(folder / "good.zarr")
+    assert ds.splits().get("train")
+    histories = []
+    for name, location in (
+        ("local", str(folder / "good.zarr")),
+        ("remote", server.url("good.zarr")),
+    ):
+        run = tmp_path / name
+        before = server.requests()
+        args = ["train", location, "--res", "5", "--preset", "tiny", "--epochs", "1"]
+        args += ["--device", "cpu", "--no-progress", "--lr", "3e-3", "-o", str(run)]
+        result = CliRunner().invoke(cli, args)
+        assert result.exit_code == 0, result.output
+        histories.append(json.loads((run / "history.json").read_text()))
+        weights = torch.load(run / "checkpoint.pt", weights_only=True)["model_state"]
+        histories[-1]["weights"] = weights
+        histories[-1]["requests"] = server.requests() - before
+    local, remote = histories
+    assert remote["dataset"] == server.url("good.zarr")
+    assert local["requests"] == 0 and remote["requests"] > 0
+    assert local["dataset_id"] == remote["dataset_id"]
+    assert [e["train_loss"] for e in local["epochs"]] == [e["train_loss"] for e in remote["epochs"]]
+    for key, value in local["weights"].items():
+        assert torch.equal(value, remote["weights"][key]), key
+    line = CliRunner().invoke(
+        cli, ["train", str(folder / "good.zarr"), "--storage-option", "anon=true", "-o", "x"]
+    )
+    assert line.exit_code == 1 and "apply to URLs only" in line.output
