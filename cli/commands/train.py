@@ -51,11 +51,13 @@ from .._common import echo_json, reports_errors
     help="auto = CUDA when available.",
 )
 @click.option(
+    "--loader-workers",
     "--workers",
+    "workers",
     type=click.IntRange(min=0),
     default=0,
     show_default=True,
-    help="DataLoader worker processes.",
+    help="DataLoader worker processes (--workers: its old name).",
 )
 @click.option("--resume", is_flag=True, help="Continue the run in RUN_DIR from its last epoch.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")

@@ -45,7 +45,7 @@ def test_train_and_predict(dataset: Path, tmp_path: Path) -> None:
             str(dataset),
             "--res",
             "0.4",
-            "--workers",
+            "--loader-workers",
             "1",
             *FAST,
             "--json",
