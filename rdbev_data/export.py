@@ -55,6 +55,9 @@ from zarr.storage import LocalStore
 from . import __version__
 from .errors import DatasetError, LabelError
 from .store import CheckedArray, Dataset, SequenceReader, consolidate, open_dataset, parse_label_key
+from .store._fsops import remove_dead_pid_leftovers
+from .store._layout import INDEX_FILE, OLD_PREFIX, SEQUENCE_ARRAYS, TEMP_PREFIX
+from .store._records import ROOT_KEY
 
 __all__ = ["BLOCK_BYTES", "ExportReport", "export_dataset"]
 
@@ -62,22 +65,6 @@ BLOCK_BYTES = 64 << 20
 """Most bytes of one array read and written per step of a Zarr v2 export."""
 
 ZARR_FORMATS = (2, 3)
-ROOT_KEY = "rdbev"
-INDEX_FILE = "index.parquet"
-_TEMP_PREFIX = ".tmp-"
-_OLD_PREFIX = ".old-"
-
-# The arrays of a sequence group in dataset format 1.0 (ARCHITECTURE.md); per-frame
-# extras (extra/<name>) and label sets (labels/<res>/state) are listed per sequence.
-SEQUENCE_ARRAYS = (
-    "radar/cube",
-    "radar/time_ns",
-    "radar/sensor_time",
-    "radar/frame_counter",
-    "lidar/time_ns",
-    "lidar/points",
-    "lidar/offsets",
-)
 
 
 @dataclass(frozen=True)
@@ -128,8 +115,8 @@ def export_dataset(
     target = _check_out(out, ds, overwrite)
     readers = [ds.sequence(seq_id) for seq_id in _select_sequences(ds, split, sequences)]
     labels = _select_labels(readers, resolutions)
-    tmp = target.with_name(f"{_TEMP_PREFIX}{target.name}-{os.getpid()}")
-    _remove_dead_temps(target)
+    tmp = target.with_name(f"{TEMP_PREFIX}{target.name}-{os.getpid()}")
+    remove_dead_pid_leftovers(target.parent, target.name, (TEMP_PREFIX, OLD_PREFIX))
     _remove_tree(tmp)
     try:
         tmp.mkdir(parents=True)
@@ -395,7 +382,7 @@ def _publish(tmp: Path, target: Path) -> None:
     """Rename ``tmp`` to ``target``, moving an earlier export aside first."""
     old = None
     if target.exists() or target.is_symlink():
-        old = target.with_name(f"{_OLD_PREFIX}{target.name}-{os.getpid()}")
+        old = target.with_name(f"{OLD_PREFIX}{target.name}-{os.getpid()}")
         _remove_tree(old)
         os.rename(target, old)
     try:
@@ -406,31 +393,6 @@ def _publish(tmp: Path, target: Path) -> None:
         raise
     if old is not None:
         _remove_tree(old)
-
-
-def _remove_dead_temps(target: Path) -> None:
-    """Remove ``.tmp-<name>-<pid>`` / ``.old-<name>-<pid>`` left beside ``target`` by
-    exports that died (their process no longer runs)."""
-    if not target.parent.is_dir():
-        return
-    for prefix in (_TEMP_PREFIX, _OLD_PREFIX):
-        head = f"{prefix}{target.name}-"
-        for entry in target.parent.iterdir():
-            pid_text = entry.name[len(head) :]
-            if entry.name.startswith(head) and pid_text.isdigit() and not _alive(int(pid_text)):
-                _remove_tree(entry)
-
-
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _remove_tree(path: Path) -> None:

@@ -35,7 +35,7 @@ __all__ = [
     "publish",
     "read_node_attrs",
     "remove_leftovers",
-    "remove_stale_temp_files",
+    "remove_dead_pid_leftovers",
     "remove_tree",
     "write_json",
 ]
@@ -117,21 +117,27 @@ def remove_leftovers(folder: Path, match: str = "") -> list[str]:
     return removed
 
 
-def remove_stale_temp_files(folder: Path, name: str) -> list[str]:
-    """Remove ``.tmp-<name>-<pid>`` files in ``folder`` (written by ``write_index`` and
-    the like, then renamed into place) whose writer process on this host is gone.
-    Returns the names removed."""
+def remove_dead_pid_leftovers(
+    folder: Path, name: str, prefixes: tuple[str, ...] = (TEMP_PREFIX,)
+) -> list[str]:
+    """Remove ``<prefix><name>-<pid>`` files or folders in ``folder`` (temporaries written
+    beside ``name`` and renamed into place: ``write_index``'s file, an export's folder)
+    whose process on this host is gone.  Returns the names removed."""
     removed: list[str] = []
     if not folder.is_dir():
         return removed
-    prefix = f"{TEMP_PREFIX}{name}-"
+    heads = [f"{prefix}{name}-" for prefix in prefixes]
     for entry in sorted(folder.iterdir()):
-        pid_text = entry.name[len(prefix) :]
-        if not entry.name.startswith(prefix) or not pid_text.isdigit() or not entry.is_file():
+        head = next((h for h in heads if entry.name.startswith(h)), None)
+        pid_text = entry.name[len(head) :] if head else ""
+        if not pid_text.isdigit():
             continue
         if _alive({"host": socket.gethostname(), "pid": int(pid_text)}):
             continue
-        entry.unlink(missing_ok=True)
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+        else:
+            entry.unlink(missing_ok=True)
         removed.append(entry.name)
     return removed
 

@@ -47,8 +47,8 @@ from ._fsops import (
     names_path,
     publish,
     read_node_attrs,
+    remove_dead_pid_leftovers,
     remove_leftovers,
-    remove_stale_temp_files,
     remove_tree,
     write_json,
 )
@@ -163,7 +163,7 @@ class DatasetWriter:
         self.removed_leftovers = (
             remove_leftovers(self.path / SEQUENCES)
             + remove_leftovers(self.path, match=f"{_STAGING}-")
-            + remove_stale_temp_files(self.path, INDEX_FILE)
+            + remove_dead_pid_leftovers(self.path, INDEX_FILE)
         )
 
     def _existing_record(self, overwrite: bool) -> dict[str, Any] | None:
