@@ -47,6 +47,40 @@ def reports_errors(func: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+def storage_options_option(func: F) -> F:
+    """``--storage-option KEY=VALUE`` (repeatable) as the ``storage_options`` tuple; the
+    command parses it with :func:`rdbev_data.store.parse_storage_options`, inside
+    :func:`reports_errors`, so a bad pair is one error line."""
+    return click.option(
+        "--storage-option",
+        "storage_options",
+        multiple=True,
+        metavar="KEY=VALUE",
+        help="fsspec option for URL inputs (repeatable), e.g. anon=true.",
+    )(func)
+
+
+def executor_options(unit: str) -> Callable[[F], F]:
+    """``--workers N`` (local processes, one ``unit`` each) and ``--scheduler ADDRESS``
+    (a Dask cluster): the options of every stage that runs through
+    :func:`rdbev_data.parallel.make_executor`, which checks both."""
+
+    def decorate(func: F) -> F:
+        func = click.option(
+            "--scheduler",
+            help="Dask scheduler address tcp://HOST:PORT (or set DASK_SCHEDULER_ADDRESS).",
+        )(func)
+        return click.option(
+            "--workers",
+            type=int,
+            default=1,
+            show_default=True,
+            help=f"Local processes (one {unit} each).",
+        )(func)
+
+    return decorate
+
+
 def echo_json(data: Any, path: str | None = None) -> None:
     """Write ``data`` as JSON to ``path`` or stdout."""
     text = json.dumps(data, indent=2, sort_keys=False, default=_default)

@@ -7,7 +7,7 @@ import click
 from rdbev_data.eval import BASELINES, open_predictions, run_baseline
 from rdbev_data.store import parse_storage_options
 
-from .._common import echo_json, reports_errors
+from .._common import echo_json, executor_options, reports_errors, storage_options_option
 
 
 @click.command("baselines")
@@ -26,23 +26,8 @@ from .._common import echo_json, reports_errors
 )
 @click.option("--overwrite", is_flag=True, help="Replace an existing predictions store.")
 @click.option("--json", "as_json", is_flag=True, help="Print a summary as JSON.")
-@click.option(
-    "--storage-option",
-    "storage_option",
-    multiple=True,
-    metavar="KEY=VALUE",
-    help="fsspec option for URL inputs (repeatable), e.g. anon=true.",
-)
-@click.option(
-    "--workers",
-    type=int,
-    default=1,
-    show_default=True,
-    help="Local processes (one sequence each).",
-)
-@click.option(
-    "--scheduler", help="Dask scheduler address tcp://HOST:PORT (or set DASK_SCHEDULER_ADDRESS)."
-)
+@storage_options_option
+@executor_options("sequence")
 @reports_errors
 def command(
     dataset: str,
@@ -52,7 +37,7 @@ def command(
     split: str,
     overwrite: bool,
     as_json: bool,
-    storage_option: tuple[str, ...],
+    storage_options: tuple[str, ...],
     workers: int,
     scheduler: str | None,
 ) -> None:
@@ -68,7 +53,7 @@ def command(
       rdbev baselines drive.zarr --method range-energy -o energy.zarr --split all --overwrite
       rdbev baselines drive.zarr --method range-energy -o energy.zarr --workers 4
     """
-    options = parse_storage_options(storage_option) or None
+    options = parse_storage_options(storage_options) or None
     path = run_baseline(
         dataset,
         res,

@@ -8,7 +8,7 @@ from rdbev_data.eval import SPLITS, evaluate, format_report
 from rdbev_data.eval.evaluation import open_dataset_arg
 from rdbev_data.store import parse_storage_options
 
-from .._common import echo_json, reports_errors
+from .._common import echo_json, reports_errors, storage_options_option
 
 
 @click.command("eval")
@@ -38,13 +38,7 @@ from .._common import echo_json, reports_errors
     show_default=True,
     help="Decimals in the tables (the paper uses 2).",
 )
-@click.option(
-    "--storage-option",
-    "storage_option",
-    multiple=True,
-    metavar="KEY=VALUE",
-    help="fsspec option for URL inputs (repeatable), e.g. anon=true.",
-)
+@storage_options_option
 @reports_errors
 def command(
     dataset: str,
@@ -55,7 +49,7 @@ def command(
     markdown: bool,
     plots_dir: str | None,
     digits: int,
-    storage_option: tuple[str, ...],
+    storage_options: tuple[str, ...],
 ) -> None:
     """Evaluate predictions stores against DATASET's labels on a split.
 
@@ -71,7 +65,7 @@ def command(
       rdbev eval drive.zarr prior.zarr energy.zarr model.zarr --markdown --plots figs/
       rdbev eval drive.zarr model.zarr --json results.json
     """
-    options = parse_storage_options(storage_option) or None
+    options = parse_storage_options(storage_options) or None
     ds = open_dataset_arg(dataset, options)
     results = [evaluate(ds, path, res, split, storage_options=options) for path in preds]
     if json_path:

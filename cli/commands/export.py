@@ -7,7 +7,7 @@ import click
 from rdbev_data.export import export_dataset
 from rdbev_data.store import parse_storage_options
 
-from .._common import echo_json, reports_errors
+from .._common import echo_json, reports_errors, storage_options_option
 
 
 @click.command(
@@ -49,13 +49,7 @@ from .._common import echo_json, reports_errors
 @click.option("--no-labels", is_flag=True, help="Copy no labels.")
 @click.option("--overwrite", is_flag=True, help="Replace OUT when it is an earlier export.")
 @click.option("--json", "as_json", is_flag=True, help="Print the export report as JSON.")
-@click.option(
-    "--storage-option",
-    "storage_options",
-    multiple=True,
-    metavar="KEY=VALUE",
-    help="fsspec option for a URL dataset (repeatable), e.g. anon=true.",
-)
+@storage_options_option
 @reports_errors
 def command(
     dataset: str,

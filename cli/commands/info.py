@@ -14,7 +14,7 @@ from rdbev_data.store import (
     summary_text,
 )
 
-from .._common import echo_json, reports_errors
+from .._common import echo_json, reports_errors, storage_options_option
 
 
 @click.command(
@@ -27,13 +27,7 @@ from .._common import echo_json, reports_errors
 @click.option(
     "-o", "--output", type=click.Path(dir_okay=False, path_type=Path), help="Write to this file."
 )
-@click.option(
-    "--storage-option",
-    "storage_options",
-    multiple=True,
-    metavar="KEY=VALUE",
-    help="fsspec option for a URL dataset (repeatable), e.g. anon=true.",
-)
+@storage_options_option
 @reports_errors
 def command(
     dataset: str,

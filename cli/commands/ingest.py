@@ -11,7 +11,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rdbev_data.config import SplitConfig, SyncConfig, load_rig
 from rdbev_data.ingest import IngestOptions, IngestReport, ingest
 
-from .._common import echo_json, reports_errors
+from .._common import echo_json, executor_options, reports_errors
 
 
 def _print_report(report: IngestReport) -> None:
@@ -101,16 +101,7 @@ def _print_report(report: IngestReport) -> None:
 @click.option(
     "--replace", is_flag=True, help="With --append: re-ingest logs already in the dataset."
 )
-@click.option(
-    "--workers",
-    type=int,
-    default=1,
-    show_default=True,
-    help="Local processes (one recording each).",
-)
-@click.option(
-    "--scheduler", help="Dask scheduler address tcp://HOST:PORT (or set DASK_SCHEDULER_ADDRESS)."
-)
+@executor_options("recording")
 @click.option("--json", "json_path", help="Write the report as JSON to this file ('-' for stdout).")
 @reports_errors
 def command(

@@ -10,7 +10,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from rdbev_data.labels import LabelsReport, build_labels
 
-from .._common import echo_json, reports_errors
+from .._common import echo_json, executor_options, reports_errors
 
 
 @click.command("labels")
@@ -32,16 +32,7 @@ from .._common import echo_json, reports_errors
     default=None,
     help="Count occupied cells behind an occluder as observed.",
 )
-@click.option(
-    "--workers",
-    type=int,
-    default=1,
-    show_default=True,
-    help="Local processes (one sequence each).",
-)
-@click.option(
-    "--scheduler", help="Dask scheduler address tcp://HOST:PORT (or set DASK_SCHEDULER_ADDRESS)."
-)
+@executor_options("sequence")
 @click.option("--overwrite", is_flag=True, help="Rebuild labels that exist at this resolution.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 @reports_errors

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .._common import reports_errors
+from .._common import executor_options, reports_errors, storage_options_option
 
 
 @click.command("predict")
@@ -39,16 +39,7 @@ from .._common import reports_errors
     show_default=True,
     help="DataLoader worker processes (per task).",
 )
-@click.option(
-    "--workers",
-    type=int,
-    default=1,
-    show_default=True,
-    help="Local processes (one sequence each).",
-)
-@click.option(
-    "--scheduler", help="Dask scheduler address tcp://HOST:PORT (or set DASK_SCHEDULER_ADDRESS)."
-)
+@executor_options("sequence")
 @click.option(
     "--amp",
     type=click.Choice(["none", "auto", "bf16", "fp16"]),
@@ -58,13 +49,7 @@ from .._common import reports_errors
 )
 @click.option("--overwrite", is_flag=True, help="Replace an existing predictions store at OUT.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
-@click.option(
-    "--storage-option",
-    "storage_option",
-    multiple=True,
-    metavar="KEY=VALUE",
-    help="fsspec option for URL inputs (repeatable), e.g. anon=true.",
-)
+@storage_options_option
 @reports_errors
 def command(
     run_dir: str,
@@ -79,7 +64,7 @@ def command(
     amp: str,
     overwrite: bool,
     no_progress: bool,
-    storage_option: tuple[str, ...],
+    storage_options: tuple[str, ...],
 ) -> None:
     """Predict occupancy for DATASET's frames with the model of RUN_DIR.
 
@@ -96,7 +81,7 @@ def command(
     from rdbev_data.model import predict
     from rdbev_data.store import parse_storage_options
 
-    options = parse_storage_options(storage_option) or None
+    options = parse_storage_options(storage_options) or None
     path = predict(
         run_dir,
         dataset,

@@ -6,7 +6,7 @@ import click
 
 from rdbev_data.model import AMP_MODES, AUGMENTS, CHIRP_MODES, INPUT_NORMS, PRESETS, RD_ABLATIONS
 
-from .._common import echo_json, reports_errors
+from .._common import echo_json, reports_errors, storage_options_option
 
 
 @click.command("train")
@@ -67,13 +67,7 @@ from .._common import echo_json, reports_errors
     metavar="FILE",
     help="Write the run summary with its history as JSON to FILE ('-': stdout).",
 )
-@click.option(
-    "--storage-option",
-    "storage_option",
-    multiple=True,
-    metavar="KEY=VALUE",
-    help="fsspec option for a URL dataset (repeatable), e.g. anon=true.",
-)
+@storage_options_option
 @click.option(
     "-o",
     "--out",
@@ -101,7 +95,7 @@ def command(
     resume: bool,
     no_progress: bool,
     json_path: str | None,
-    storage_option: tuple[str, ...],
+    storage_options: tuple[str, ...],
     run_dir: str,
 ) -> None:
     """Train the RD-to-BEV model on DATASET's train split, validating on val each epoch.
@@ -122,7 +116,7 @@ def command(
     from rdbev_data.model import train
     from rdbev_data.store import parse_storage_options
 
-    options = parse_storage_options(storage_option) or None
+    options = parse_storage_options(storage_options) or None
     result = train(
         dataset,
         run_dir,

@@ -8,7 +8,7 @@ import click
 
 from rdbev_data.store import parse_storage_options, validate_dataset
 
-from .._common import echo_json, reports_errors
+from .._common import echo_json, reports_errors, storage_options_option
 
 
 @click.command(
@@ -19,13 +19,7 @@ from .._common import echo_json, reports_errors
 @click.option(
     "--json", "as_json", is_flag=True, help='Print {"valid": ..., "problems": [...]} as JSON.'
 )
-@click.option(
-    "--storage-option",
-    "storage_options",
-    multiple=True,
-    metavar="KEY=VALUE",
-    help="fsspec option for a URL dataset (repeatable), e.g. anon=true.",
-)
+@storage_options_option
 @reports_errors
 def command(dataset: str, no_data: bool, as_json: bool, storage_options: tuple[str, ...]) -> None:
     """Check the dataset DATASET (a path or URL): records against the JSON Schemas,
