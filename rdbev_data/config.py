@@ -51,7 +51,12 @@ _TX_POSITIONS_M = tuple(round(i * 8 * _LAMBDA_M / 2, 9) for i in range(6))
 
 @dataclass(frozen=True)
 class RadarConfig:
-    """The radar of the rig: model, mounting in the LiDAR frame, waveform and stream."""
+    """The radar of the rig: model, mounting in the LiDAR frame, waveform and stream.
+
+    ``rx_gain`` and ``rx_phase_deg`` (one value per rx, or both empty for none) are the
+    measured complex response ``rx_gain[n] * exp(j rx_phase_deg[n])`` of each receive
+    chain; the beamformer (:mod:`rdbev_data.beamform`) folds it into its steering vectors.
+    """
 
     model: str = "smartmicro-drvegrd-152"
     x_m: float = 1.2
@@ -73,6 +78,9 @@ class RadarConfig:
     rx_positions_m: tuple[float, ...] = _RX_POSITIONS_M
     tx_positions_m: tuple[float, ...] = _TX_POSITIONS_M
     chirp_tx: tuple[tuple[int, ...], ...] = ((0,), (0, 1, 2, 3, 4, 5))
+    # Per-rx complex response of the receive chains (amplitude, phase): empty = identity.
+    rx_gain: tuple[float, ...] = ()
+    rx_phase_deg: tuple[float, ...] = ()
     udp_ports: tuple[int, ...] = ()
     topics: tuple[str, ...] = ()
     payload_field: str = "payload"
@@ -114,6 +122,15 @@ class RadarConfig:
             self.rx_positions_m,
             f"{self.n_rx} values (one per rx)",
         )
+        for key in ("rx_gain", "rx_phase_deg"):
+            values = getattr(self, key)
+            _check(
+                len(values) in (0, self.n_rx) and all(math.isfinite(v) for v in values),
+                f"radar.{key}",
+                values,
+                f"{self.n_rx} finite values (one per rx) or [] (no calibration)",
+            )
+        _check(all(g > 0 for g in self.rx_gain), "radar.rx_gain", self.rx_gain, "values > 0")
         _check(
             len(self.chirp_tx) == self.n_chirps,
             "radar.chirp_tx",
