@@ -68,7 +68,8 @@ def main() -> None:
     snaps = {k: sim.scene.snapshot(sim.radar_measure_s(k)) for k in radar_items}
     scats = {k: sim.scatterers.scatterers(snaps[k]) for k in radar_items}
     print(
-        f"scene: {len(sim.scene.objects)} objects, ego {sim.scene.ego.speed_mps:.1f} m/s; "
+        f"scene: {len(sim.scene.objects)} objects, ego "
+        f"{sim.scene.ego.distance(sim.seconds) / sim.seconds:.1f} m/s on average; "
         f"{np.mean([len(s) for s in scats.values()]):.0f} scatterers per radar frame"
     )
 

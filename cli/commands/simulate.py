@@ -11,11 +11,15 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from rdbev_data.config import load_rig
 from rdbev_data.sim import (
+    EGO_MOTIONS,
     FORMATS,
     LidarSimOptions,
+    MountError,
+    SceneOptions,
     SimOptions,
     SimReport,
     parse_fault_spec,
+    parse_mount_error,
     simulate,
 )
 
@@ -32,14 +36,27 @@ def _print_report(report: SimReport, elapsed_s: float) -> None:
         f"in {elapsed_s:.1f} s"
     )
     for seq in report.sequences:
+        lo, hi = seq.ego_speed_range_mps
+        speed = f"{lo:.1f}" if hi - lo < 0.05 else f"{lo:.1f}-{hi:.1f}"
         click.echo(
-            f"  {seq.seq_id}: {', '.join(seq.paths)}  ego {seq.ego_speed_mps:.1f} m/s, "
+            f"  {seq.seq_id}: {', '.join(seq.paths)}  ego {speed} m/s, "
             f"{sum(seq.objects.values())} objects, {seq.mean_scatterers:.0f} scatterers/frame, "
             f"max |count| {seq.max_abs_count}, clipped {seq.clipped_values}"
         )
         if seq.faults:
             injected = ", ".join(f"{k} {v}" for k, v in seq.faults.items() if v)
             click.echo(f"    faults injected: {injected or 'none'}")
+    errors = report.rig_errors
+    changes = [f"{k} {v:g}" for k, v in errors["mount_error"].items() if v]
+    if errors["clock_offset_ms"]:
+        changes.append(f"clock offset {errors['clock_offset_ms']:g} ms")
+    if errors["mirror_rx"]:
+        changes.append("rx order mirrored")
+    if changes:
+        click.echo(
+            f"  rig errors injected (the logs hold the true radar, {report.rig_path} the "
+            f"nominal one): {', '.join(changes)}"
+        )
     click.echo(f"  rig: {report.rig_path}; truth: truth/; report: simulation.json")
     click.echo(
         f"next: rdbev ingest {report.out_dir}/* --rig {report.out_dir}/rig.toml -o DATASET.zarr"
@@ -77,6 +94,29 @@ def _print_report(report: SimReport, elapsed_s: float) -> None:
     help="Fire every N-th LiDAR azimuth step only (a lighter scan; 1 = the real scanner).",
 )
 @click.option(
+    "--ego-motion",
+    type=click.Choice(EGO_MOTIONS),
+    default="urban",
+    show_default=True,
+    help="How the ego drives: urban (starts, cruises at 5-15 m/s, brakes, stops) or "
+    "one constant speed of 2-7 m/s.",
+)
+@click.option(
+    "--mount-error",
+    help="Log a radar mounted otherwise than rig.toml says: yaw_deg=V,x_m=V,y_m=V "
+    "(LiDAR frame; keys left out are 0).",
+)
+@click.option(
+    "--clock-offset-ms",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Stamp radar frames this much later than they were measured.",
+)
+@click.option(
+    "--mirror-rx", is_flag=True, help="Send the rx channels in the reverse order of rig.toml's."
+)
+@click.option(
     "--workers",
     type=int,
     default=1,
@@ -95,6 +135,10 @@ def command(
     faults: str | None,
     rig: str | None,
     lidar_decimation: int,
+    ego_motion: str,
+    mount_error: str | None,
+    clock_offset_ms: float,
+    mirror_rx: bool,
     workers: int,
     overwrite: bool,
     json_path: str | None,
@@ -102,10 +146,20 @@ def command(
     """Write simulated raw logs (radar cube stream + LiDAR), their rig.toml and truth.
 
     Example: rdbev simulate sim --sequences 3 --seconds 10 --faults drop=0.01,dup=0.005
+
+    \b
+    A rig that is not what rig.toml says (to try `rdbev calibrate` on):
+      rdbev simulate wrong --mount-error yaw_deg=2,y_m=0.3 --clock-offset-ms 60
     """
     rig_config = load_rig(rig)
     spec = parse_fault_spec(faults) if faults else None
-    options = SimOptions(lidar=LidarSimOptions(azimuth_decimation=lidar_decimation))
+    options = SimOptions(
+        scene=SceneOptions(ego_motion=ego_motion),
+        lidar=LidarSimOptions(azimuth_decimation=lidar_decimation),
+        mount_error=parse_mount_error(mount_error) if mount_error else MountError(),
+        clock_offset_s=clock_offset_ms / 1e3,
+        mirror_rx=mirror_rx,
+    )
     console = Console(stderr=True)
     start = time.perf_counter()
     with Progress(

@@ -3,8 +3,11 @@
 A :class:`Scene` is a terrain (a plane with a gentle grade and long undulations), a road
 (a straight line or a constant-curvature arc) and objects along it: parked and moving
 vehicles, buildings, walls, poles, pedestrians, trees and bushes.  The ego vehicle drives
-the road's centre line (l = 0) at a constant speed; other vehicles drive their lanes,
-pedestrians walk the sidewalks.  Objects sit where the radar looks: up to about 60 m
+the road's centre line (l = 0), by default as in town (:func:`urban_profile`: it starts,
+cruises at 5-15 m/s, brakes, stops, sets off again, so its speed changes in every
+sequence), or at one constant speed (``SceneOptions(ego_motion="constant")``); a lead
+vehicle in the ego lane drives like the ego a little earlier, other vehicles drive their
+lanes at constant speeds, pedestrians walk the sidewalks.  Objects sit where the radar looks: up to about 60 m
 ahead of the ego over the whole sequence and within +-35 m of the road.
 
 :meth:`Scene.snapshot` freezes the scene at a time: one world mesh for ray casting with
@@ -37,6 +40,7 @@ from ._objects import (
 )
 
 __all__ = [
+    "EGO_MOTIONS",
     "Caster",
     "Hits",
     "Motion",
@@ -45,10 +49,15 @@ __all__ = [
     "SceneObject",
     "SceneOptions",
     "Snapshot",
+    "SpeedProfile",
     "Terrain",
     "build_scene",
     "make_scene",
+    "urban_profile",
 ]
+
+#: Ways the ego drives (``SceneOptions.ego_motion``).
+EGO_MOTIONS = ("urban", "constant")
 
 
 @dataclass(frozen=True)
@@ -60,9 +69,18 @@ class SceneOptions:
     stays within about 0.1 m of the LiDAR's ground plane over the 60 m label grid, as
     height-threshold ground removal assumes (short hills would put far ground above the
     threshold and label it occupied).
+
+    ``ego_motion`` "urban" (the default) drives a :func:`urban_profile` with cruise
+    speeds in ``cruise_speed_mps``, accelerations in ``accel_mps2`` and decelerations in
+    ``brake_mps2``; "constant" drives one speed drawn from ``ego_speed_mps`` (the scenes
+    of earlier releases, draw for draw).
     """
 
     ego_speed_mps: tuple[float, float] = (2.0, 7.0)
+    ego_motion: str = "urban"
+    cruise_speed_mps: tuple[float, float] = (5.0, 15.0)
+    accel_mps2: tuple[float, float] = (1.0, 2.5)
+    brake_mps2: tuple[float, float] = (1.5, 3.5)
     curve_probability: float = 0.5
     min_curve_radius_m: float = 120.0
     max_grade: float = 0.02
@@ -71,9 +89,18 @@ class SceneOptions:
     ahead_m: float = 70.0
 
     def __post_init__(self) -> None:
-        lo, hi = self.ego_speed_mps
-        if not 0 <= lo <= hi:
-            raise ValueError(f"ego_speed_mps = {self.ego_speed_mps!r} must be 0 <= low <= high")
+        for name in ("ego_speed_mps", "cruise_speed_mps"):
+            lo, hi = getattr(self, name)
+            if not 0 <= lo <= hi:
+                raise ValueError(f"{name} = {getattr(self, name)!r} must be 0 <= low <= high")
+        for name in ("accel_mps2", "brake_mps2"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo <= hi:
+                raise ValueError(f"{name} = {getattr(self, name)!r} must be 0 < low <= high")
+        if self.ego_motion not in EGO_MOTIONS:
+            raise ValueError(
+                f"ego_motion = {self.ego_motion!r} is not one of {', '.join(EGO_MOTIONS)}"
+            )
 
 
 @dataclass(frozen=True)
@@ -135,22 +162,116 @@ class Road:
 
 
 @dataclass(frozen=True)
+class SpeedProfile:
+    """A speed along the road that changes: ``speeds_mps`` at the knots ``times_s``
+    (seconds after the sequence start, increasing), linear in between (constant
+    acceleration), constant before the first knot and after the last."""
+
+    times_s: tuple[float, ...]
+    speeds_mps: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.times_s, np.float64)
+        if len(t) == 0 or len(t) != len(self.speeds_mps) or np.any(np.diff(t) <= 0):
+            raise ValueError(
+                f"speed profile times {self.times_s!r} must be increasing, one per speed "
+                f"({len(self.speeds_mps)} speeds)"
+            )
+
+    def speed(self, t_s: float) -> float:
+        """Speed (m/s) at ``t_s``."""
+        return float(np.interp(t_s, self.times_s, self.speeds_mps))
+
+    def _travelled(self, t_s: float) -> float:
+        """Distance from the first knot to ``t_s`` (negative before it)."""
+        t, v = self.times_s, self.speeds_mps
+        if t_s <= t[0]:
+            return v[0] * (t_s - t[0])
+        done = 0.0
+        for i in range(len(t) - 1):
+            if t_s <= t[i + 1]:
+                dt = t_s - t[i]
+                accel = (v[i + 1] - v[i]) / (t[i + 1] - t[i])
+                return done + v[i] * dt + 0.5 * accel * dt * dt
+            done += 0.5 * (v[i] + v[i + 1]) * (t[i + 1] - t[i])
+        return done + v[-1] * (t_s - t[-1])
+
+    def distance(self, t_s: float) -> float:
+        """Distance (m) driven from time 0 to ``t_s``."""
+        return self._travelled(t_s) - self._travelled(0.0)
+
+    def shifted(self, ahead_s: float) -> SpeedProfile:
+        """The same drive ``ahead_s`` seconds earlier (a vehicle that brakes first)."""
+        return SpeedProfile(tuple(t - ahead_s for t in self.times_s), self.speeds_mps)
+
+
+def urban_profile(rng: np.random.Generator, duration_s: float, opts: SceneOptions) -> SpeedProfile:
+    """A drive in town over ``duration_s``: it starts standing (a quarter of the time)
+    or cruising, then alternates holds (standing 0.5-2.5 s, cruising 1-3 s) with speed
+    changes: from a stop it sets off to a cruise speed; cruising it brakes to a stop
+    (30 %) or changes to another cruise speed.  Speeds change at constant acceleration
+    (``opts.accel_mps2``) or deceleration (``opts.brake_mps2``).  The first hold is at
+    most 1.5 s, so a sequence of a few seconds already sees its speed change."""
+    lo, hi = opts.cruise_speed_mps
+    speed = 0.0 if rng.random() < 0.25 else float(rng.uniform(lo, hi))
+    times, speeds = [0.0], [speed]
+    t, first = 0.0, True
+    while t < duration_s:
+        if speed == 0.0:
+            hold = float(rng.uniform(0.5, 1.5 if first else 2.5))
+        else:
+            hold = float(rng.uniform(0.3, 1.5) if first else rng.uniform(1.0, 3.0))
+        first = False
+        t += hold
+        times.append(t)
+        speeds.append(speed)
+        if speed == 0.0 or rng.random() >= 0.3:
+            target = float(rng.uniform(lo, hi))
+            if speed > 0.0 and abs(target - speed) < 2.0:  # a change worth the name
+                target = speed + 3.0 if speed + 3.0 <= hi else speed - 3.0
+                target = min(max(target, lo), hi)
+        else:
+            target = 0.0
+        rate = float(rng.uniform(*(opts.accel_mps2 if target > speed else opts.brake_mps2)))
+        if abs(target - speed) > 1e-6:
+            t += abs(target - speed) / rate
+            speed = target
+            times.append(t)
+            speeds.append(speed)
+    return SpeedProfile(tuple(times), tuple(speeds))
+
+
+@dataclass(frozen=True)
 class Motion:
     """Where an object is at time t: fixed (speed 0) or driving along the road at
-    ``speed_mps`` (negative: against the road direction) at lateral offset ``lateral``."""
+    ``speed_mps`` (negative: against the road direction) at lateral offset ``lateral``;
+    with a ``profile`` it drives that :class:`SpeedProfile` forwards instead."""
 
     s0: float
     lateral: float
     speed_mps: float = 0.0
     yaw_offset_rad: float = 0.0
+    profile: SpeedProfile | None = None
+
+    @property
+    def moving(self) -> bool:
+        return self.speed_mps != 0.0 or self.profile is not None
+
+    def speed(self, t_s: float) -> float:
+        """Signed speed along the road (m/s) at ``t_s``."""
+        return self.speed_mps if self.profile is None else self.profile.speed(t_s)
+
+    def distance(self, t_s: float) -> float:
+        """Signed distance (m) driven along the road from time 0 to ``t_s``."""
+        return self.speed_mps * t_s if self.profile is None else self.profile.distance(t_s)
 
     def state(self, road: Road, t_s: float) -> tuple[np.ndarray, float, np.ndarray]:
         """(world xy, yaw, world velocity xy) at ``t_s``."""
-        s = self.s0 + self.speed_mps * t_s
+        s = self.s0 + self.distance(t_s)
         xy = road.to_world(s, self.lateral)
         heading = float(road.heading(s))
         yaw = heading + self.yaw_offset_rad + (math.pi if self.speed_mps < 0 else 0.0)
-        velocity = self.speed_mps * np.array([math.cos(heading), math.sin(heading)])
+        velocity = self.speed(t_s) * np.array([math.cos(heading), math.sin(heading)])
         return xy, yaw, velocity
 
 
@@ -167,7 +288,7 @@ class SceneObject:
 
     @property
     def moving(self) -> bool:
-        return self.motion.speed_mps != 0.0
+        return self.motion.moving
 
 
 @dataclass
@@ -328,7 +449,7 @@ class Scene:
         pose = self.lidar_pose(t_s)
         # Velocity along the tilted x axis: the ego follows the terrain.
         ego_velocity = pose.rotation[:, 0] * float(np.linalg.norm(ego_v))
-        yaw_rate = self.ego.speed_mps * self.road.curvature_per_m
+        yaw_rate = self.ego.speed(t_s) * self.road.curvature_per_m
         return Snapshot(
             t_s,
             self.static_caster(),
@@ -385,7 +506,12 @@ def make_scene(
 ) -> Scene:
     """A random street scene for a sequence of ``duration_s`` seconds."""
     opts = options or SceneOptions()
-    speed = float(rng.uniform(*opts.ego_speed_mps))
+    profile: SpeedProfile | None = None
+    if opts.ego_motion == "constant":
+        speed = float(rng.uniform(*opts.ego_speed_mps))
+    else:
+        profile = urban_profile(rng, duration_s, opts)
+        speed = profile.distance(duration_s) / max(duration_s, 1e-9)  # the mean
     curvature = 0.0
     if rng.random() < opts.curve_probability:
         curvature = float(
@@ -432,11 +558,17 @@ def make_scene(
         add(vehicle(rng, *dims), Motion(s0, 3.5 + rng.normal(0, 0.1), v))
     if rng.random() < 0.7:
         s0 = rng.uniform(15.0, 35.0)
-        v_lead = speed + rng.uniform(-1.5, 3.0)
-        v_lead = max(v_lead, speed - (s0 - 10.0) / max(duration_s, 1e-3), 0.5)
+        if profile is None:
+            v_lead = speed + rng.uniform(-1.5, 3.0)
+            v_lead = max(v_lead, speed - (s0 - 10.0) / max(duration_s, 1e-3), 0.5)
+            lead = Motion(s0, rng.normal(0, 0.1), v_lead)
+        else:
+            # The traffic ahead drives like the ego, a moment earlier: it brakes and sets
+            # off first, and the gap (never below s0 - 9 m) breathes with the speed.
+            lead = Motion(s0, rng.normal(0, 0.1), profile=profile.shifted(rng.uniform(0.2, 0.6)))
         add(
             vehicle(rng, rng.uniform(3.9, 4.8), rng.uniform(1.7, 1.9), rng.uniform(1.4, 1.7)),
-            Motion(s0, rng.normal(0, 0.1), v_lead),
+            lead,
         )
     # Pedestrians on the sidewalks, walking or standing.
     for _ in range(int(rng.integers(2, 8))):
@@ -482,6 +614,7 @@ def make_scene(
         road=road,
         terrain=terrain,
         ego_speed_mps=speed,
+        ego_profile=profile,
         lidar_height_m=lidar_height_m,
         length_m=s_end,
     )
@@ -494,13 +627,15 @@ def build_scene(
     road: Road | None = None,
     terrain: Terrain | None = None,
     ego_speed_mps: float = 0.0,
+    ego_profile: SpeedProfile | None = None,
     lidar_height_m: float = 1.9,
     length_m: float = 100.0,
 ) -> Scene:
     """A scene of the given objects ``(shape, motion, micro_doppler_mps)``: samples their
     surfaces for the radar, lays a ground mesh 60 m around the road from s = -60 m to
-    ``length_m`` + 60 m, and puts the ego on the road at s = 0 driving ``ego_speed_mps``.
-    Also the way to build a controlled scene (tests, examples)."""
+    ``length_m`` + 60 m, and puts the ego on the road at s = 0 driving ``ego_speed_mps``
+    (or ``ego_profile`` when given).  Also the way to build a controlled scene (tests,
+    examples)."""
     road = road or Road()
     terrain = terrain or Terrain()
     objects = []
@@ -525,7 +660,7 @@ def build_scene(
     return Scene(
         road,
         terrain,
-        Motion(0.0, 0.0, ego_speed_mps),
+        Motion(0.0, 0.0, 0.0 if ego_profile else ego_speed_mps, profile=ego_profile),
         objects,
         ground,
         ground_samples,

@@ -2,13 +2,17 @@
 
 Time line (seconds after the sequence start ``start_ns``): the radar measures frame k
 at ``radar_offset_s + k / radar.frame_rate_hz`` and its start-of-frame datagram arrives
-``latency_s`` later (that receive time is :attr:`CubeFrame.time_ns`); LiDAR scan j starts
+``latency_s`` later (that receive time is :attr:`CubeFrame.time_ns`), stamped
+``clock_offset_s`` later still when the simulation injects a clock offset; LiDAR scan j starts
 at ``j / lidar.frame_rate_hz`` (its header stamp) and is logged ``latency_s`` later.
 The sensor clock counts 2^-32 s ticks since the radar booted (some minutes before the
 sequence), running ``clock_drift_ppm`` fast or slow.
 
 Every frame draws its randomness from its own generator seeded by (seed, sequence,
 stream, frame), so frames can be made in any order, or again, with identical results.
+
+The radar is :func:`~._rigerror.true_radar` of the rig's (``SimOptions.mount_error``,
+``mirror_rx``): the rig describes the nominal radar, the logs hold the true one.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from ..records import BinProperties, CubeFrame
 from ._lidar import LidarModel, LidarScan, LidarSimOptions
 from ._radar import CubeStats, RadarModel, RadarSimOptions
 from ._radar_scene import SceneScatterers
+from ._rigerror import MountError, true_radar
 from ._scene import Scene, SceneOptions, make_scene
 from ._truth import TruthFrame, truth_frame
 
@@ -59,6 +64,8 @@ class SimOptions:
     ``radar_offset_s`` puts radar frames out of phase with LiDAR scans.
     ``mcap_compression``: chunk compression of MCAP logs (lz4 by default: zstd makes
     files about a third smaller but doubles the cost of writing them).
+    ``mount_error``, ``clock_offset_s`` and ``mirror_rx`` make the true radar differ
+    from the rig's (:mod:`._rigerror`).
     """
 
     scene: SceneOptions = field(default_factory=SceneOptions)
@@ -76,8 +83,15 @@ class SimOptions:
     lidar_topic: str = "/lidar/points"
     rosbag2_storage: str = "sqlite3"
     mcap_compression: str = "lz4"
+    mount_error: MountError = field(default_factory=MountError)
+    clock_offset_s: float = 0.0
+    mirror_rx: bool = False
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.clock_offset_s) and abs(self.clock_offset_s) <= 1.0):
+            raise SimError(
+                f"clock_offset_s = {self.clock_offset_s!r} must be a number within +-1 s"
+            )
         if self.sequence_gap_s <= 0:
             raise SimError(f"sequence_gap_s = {self.sequence_gap_s!r} must be > 0")
         for name in ("udp_port", "sender_port"):
@@ -134,7 +148,10 @@ class SequenceSim:
         self.scene: Scene = make_scene(
             self._rng(_Stream.SCENE), self.seconds, self.rig.lidar.height_m, self.options.scene
         )
-        self.radar = RadarModel(self.rig.radar, self.options.radar)
+        self.true_radar = true_radar(
+            self.rig.radar, self.options.mount_error, self.options.mirror_rx
+        )
+        self.radar = RadarModel(self.true_radar, self.options.radar)
         self.lidar = LidarModel(self.rig.lidar, self.options.lidar)
         self.scatterers = SceneScatterers(self.scene, self.radar)
         self.n_radar = frame_count(self.seconds, self.rig.radar.frame_rate_hz)
@@ -167,8 +184,9 @@ class SequenceSim:
         return self.options.radar_offset_s + k / self.rig.radar.frame_rate_hz
 
     def radar_time_ns(self, k: int) -> int:
-        """Receive time of radar frame ``k``'s start-of-frame datagram."""
-        t = self.radar_measure_s(k) + self.options.radar.latency_s
+        """Receive time of radar frame ``k``'s start-of-frame datagram (with the
+        injected clock offset)."""
+        t = self.radar_measure_s(k) + self.options.radar.latency_s + self.options.clock_offset_s
         return self.start_ns + int(round(t * 1e9))
 
     def lidar_stamp_ns(self, j: int) -> int:
@@ -176,6 +194,13 @@ class SequenceSim:
 
     def lidar_time_ns(self, j: int) -> int:
         return self.lidar_stamp_ns(j) + int(round(self.options.lidar.latency_s * 1e9))
+
+    @property
+    def time_offset_s(self) -> float:
+        """How much later radar receive times are than LiDAR receive times for the same
+        instant: what ``rdbev calibrate`` should find with receive-time pairing."""
+        opts = self.options
+        return opts.radar.latency_s + opts.clock_offset_s - opts.lidar.latency_s
 
     def sensor_time(self, k: int) -> int:
         """Radar port-header timestamp of frame ``k`` (2^-32 s ticks since boot)."""

@@ -7,9 +7,12 @@ Output layout of ``simulate(OUT, ...)``:
   a folder of files recorded together).  Radar datagrams are ``ethernet_msgs/msg/Packet``
   messages on ``/radar/packets`` (UDP datagrams to port 55555 in pcap), LiDAR scans
   ``sensor_msgs/msg/PointCloud2`` on ``/lidar/points``.
-- ``OUT/rig.toml``: the rig, for ``rdbev ingest OUT/* --rig OUT/rig.toml``.
+- ``OUT/rig.toml``: the rig, for ``rdbev ingest OUT/* --rig OUT/rig.toml`` (the nominal
+  one: a simulation with rig errors logs the true radar but writes the rig it was given).
 - ``OUT/truth/seq_XXXX.npz``: occupancy truth per LiDAR scan (:mod:`._truth`).
-- ``OUT/simulation.json``: the report (what was simulated and injected), written last.
+- ``OUT/simulation.json``: the report (what was simulated and injected: datagram
+  faults, and under ``rig_errors`` the radar mount error, clock offset and rx mirroring
+  with the true radar pose and radar-LiDAR time offset), written last.
 
 Each sequence is written under ``OUT/.partial/`` and moved into place when complete, so
 an interrupted run leaves no half log that looks whole (rerun with ``overwrite``).
@@ -39,6 +42,7 @@ from ..parallel import make_executor
 from ..radar import FaultSpec, encode_frame_datagrams, inject_faults
 from ..sources import LogWriter, encode_packet_cdr
 from ._objects import SurfaceClass
+from ._rigerror import true_radar
 from ._sequence import LidarEvent, RadarEvent, SequenceSim, SimOptions, frame_count
 from ._truth import TruthWriter
 
@@ -73,6 +77,11 @@ class SequenceReport:
     curvature_per_m: float
     objects: dict[str, int]
     faults: dict[str, int] = field(default_factory=dict)
+    #: Slowest and fastest ego speed (m/s); ``ego_speed_mps`` is the mean.
+    ego_speed_range_mps: tuple[float, float] = (0.0, 0.0)
+    #: The ego's speed profile ``{"times_s": [...], "speeds_mps": [...]}`` (knots,
+    #: linear in between), or None when it drives one constant speed.
+    ego_profile: dict[str, list[float]] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -89,6 +98,8 @@ class SimReport:
     rig_path: str
     fault_spec: dict[str, float] | None
     sequences: list[SequenceReport] = field(default_factory=list)
+    #: What makes the true rig differ from ``rig.toml`` (see :func:`rig_errors`).
+    rig_errors: dict[str, Any] = field(default_factory=dict)
 
     def totals(self) -> dict[str, int]:
         keys = ("radar_frames", "lidar_scans", "datagrams", "lidar_points", "clipped_values")
@@ -108,6 +119,7 @@ class SimReport:
             "seconds": self.seconds,
             "rig_path": self.rig_path,
             "fault_spec": self.fault_spec,
+            "rig_errors": self.rig_errors,
             "totals": self.totals(),
             "sequences": [s.to_dict() for s in self.sequences],
         }
@@ -115,6 +127,23 @@ class SimReport:
 
 def _noop(event: str, info: dict[str, Any]) -> None:
     return None
+
+
+def rig_errors(rig: RigConfig, options: SimOptions) -> dict[str, Any]:
+    """The ``rig_errors`` record of ``simulation.json``: the injected mount error
+    (degrees, metres), clock offset (ms) and rx mirroring, and what they make true: the
+    radar pose in the LiDAR frame (``true_radar``) and ``time_offset_ms``, how much later
+    the radar's receive times are than the LiDAR's for the same instant (the clock offset
+    plus the radar's link latency minus the LiDAR's)."""
+    true = true_radar(rig.radar, options.mount_error, options.mirror_rx)
+    offset_s = options.radar.latency_s + options.clock_offset_s - options.lidar.latency_s
+    return {
+        "mount_error": asdict(options.mount_error),
+        "clock_offset_ms": round(options.clock_offset_s * 1e3, 6),
+        "mirror_rx": options.mirror_rx,
+        "true_radar": {"x_m": true.x_m, "y_m": true.y_m, "yaw_deg": true.yaw_deg},
+        "time_offset_ms": round(offset_s * 1e3, 6),
+    }
 
 
 def _log_paths(out: Path, seq_id: str, fmt: str) -> list[Path]:
@@ -276,6 +305,14 @@ def _simulate_one(
         log.close()
     _publish(staging, sim.seq_id, fmt, out, overwrite)
     truth_path = truth.write(out / "truth" / f"{sim.seq_id}.npz")
+    ego = sim.scene.ego
+    speeds = [ego.speed(t) for t in np.linspace(0.0, sim.seconds, 201)]
+    profile = None
+    if ego.profile is not None:
+        profile = {
+            "times_s": [round(t, 6) for t in ego.profile.times_s],
+            "speeds_mps": [round(v, 6) for v in ego.profile.speeds_mps],
+        }
     kinds: dict[str, int] = {}
     for obj in sim.scene.objects:
         name = SurfaceClass(obj.shape.kind).name.lower()
@@ -291,10 +328,12 @@ def _simulate_one(
         clipped_values=clipped,
         max_abs_count=max_abs,
         mean_scatterers=round(scatterers / max(sim.n_radar, 1), 1),
-        ego_speed_mps=round(sim.scene.ego.speed_mps, 3),
+        ego_speed_mps=round(float(np.mean(speeds)), 3),
         curvature_per_m=round(sim.scene.road.curvature_per_m, 6),
         objects=dict(sorted(kinds.items())),
         faults=fault_counts,
+        ego_speed_range_mps=(round(min(speeds), 3), round(max(speeds), 3)),
+        ego_profile=profile,
     )
 
 
@@ -367,6 +406,7 @@ def simulate(
         float(seconds),
         str(rig_path.relative_to(out)),
         asdict(faults) if faults is not None else None,
+        rig_errors=rig_errors(rig, opts),
     )
     n_radar = frame_count(seconds, rig.radar.frame_rate_hz)
     n_lidar = frame_count(seconds, rig.lidar.frame_rate_hz)

@@ -92,6 +92,9 @@ def test_simulate_command_writes_logs_and_reports(tmp_path: Path) -> None:
         (["--faults", "drop=x"], "error: fault drop='x' is not a number"),
         (["--sequences", "0"], "error: sequences = 0 must be an integer >= 1"),
         (["--lidar-decimation", "0"], "error: lidar azimuth_decimation = 0"),
+        (["--mount-error", "yaw=2"], "error: mount error 'yaw=2' is not KEY=VALUE"),
+        (["--mount-error", "yaw_deg=90"], "error: mount error {'yaw_deg': 90.0"),
+        (["--clock-offset-ms", "5000"], "error: clock_offset_s = 5.0 must be"),
     ],
 )
 def test_bad_options_give_one_error_line(tmp_path: Path, extra: list[str], message: str) -> None:
@@ -105,3 +108,24 @@ def test_bad_rig_file_is_one_error_line(tmp_path: Path) -> None:
     rig.write_text("[radar]\nn_rangee = 3\n")
     result = CliRunner().invoke(cli, ["simulate", str(tmp_path / "x"), "--rig", str(rig)])
     assert result.exit_code == 1 and "unknown key(s) 'n_rangee'" in result.output
+
+
+def test_rig_errors_are_logged_but_not_written_to_the_rig(tmp_path: Path) -> None:
+    out = tmp_path / "wrong"
+    args = ["simulate", str(out), "--sequences", "1", "--seconds", "0.12"]
+    args += ["--rig", str(_small_rig(tmp_path)), "--lidar-decimation", "12"]
+    args += ["--mount-error", "yaw_deg=2,y_m=0.3", "--clock-offset-ms", "60", "--mirror-rx"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    assert "rig errors injected" in result.output and "clock offset 60 ms" in result.output
+    report = json.loads((out / "simulation.json").read_text())
+    errors = report["rig_errors"]
+    assert errors["mount_error"] == {"yaw_deg": 2.0, "x_m": 0.0, "y_m": 0.3}
+    assert errors["mirror_rx"] is True and errors["clock_offset_ms"] == 60.0
+    assert errors["true_radar"]["yaw_deg"] == 2.0 and errors["true_radar"]["y_m"] == 0.3
+    # The written rig is the nominal one.
+    from rdbev_data.config import load_rig
+
+    rig = load_rig(out / "rig.toml")
+    assert rig.radar.yaw_deg == 0.0 and rig.radar.y_m == 0.0
+    assert list(rig.radar.rx_positions_m) == sorted(rig.radar.rx_positions_m)

@@ -45,7 +45,7 @@ def test_objects_sit_where_the_radar_looks(seed: int) -> None:
     scene = make_scene(np.random.default_rng(seed), 10.0, 1.9)
     kinds = {o.shape.kind for o in scene.objects}
     assert {SurfaceClass.VEHICLE, SurfaceClass.STRUCTURE, SurfaceClass.POLE} <= kinds
-    ahead = scene.ego.speed_mps * 10.0 + 60.0
+    ahead = scene.ego.distance(10.0) + 60.0
     inside = [
         0.0 <= o.motion.s0 <= ahead + 30.0 and abs(o.motion.lateral) <= 38.0 for o in scene.objects
     ]
