@@ -61,8 +61,11 @@ from .errors import ConfigError, EvalError
 
 __all__ = [
     "LEAKAGE_RANGE_M",
+    "BeamformPlan",
     "BevSampler",
     "azimuth_grid",
+    "beamform_frame",
+    "beamform_plan",
     "bev_sampler",
     "check_rx_geometry",
     "leakage_gates",
@@ -332,3 +335,55 @@ def sample_bev(power_ra: np.ndarray, sampler: BevSampler) -> np.ndarray:
     out = np.zeros(sampler.inside.size, np.float32)
     out[sampler.cells] = near * (1 - fr) + far * fr
     return out.reshape(sampler.inside.shape)
+
+
+@dataclass(frozen=True)
+class BeamformPlan:
+    """What :func:`beamform_frame` needs for every frame of one cube shape and grid:
+    the chirp indices to sum, the steering vectors (K, n_rx) over ``azimuth_rad`` (K,),
+    the number of leakage gates and the BEV sampler (made by :func:`beamform_plan`)."""
+
+    chirps: tuple[int, ...]
+    azimuth_rad: np.ndarray
+    steering: np.ndarray
+    n_leakage: int
+    sampler: BevSampler
+
+
+def beamform_plan(
+    grid: GridSpec,
+    radar: RadarConfig,
+    cube_shape: Sequence[int],
+    chirps: Sequence[int],
+    oversample: int = 4,
+) -> BeamformPlan:
+    """The :class:`BeamformPlan` for cubes of ``cube_shape`` (C, n_rx, R, D, 2) on
+    ``grid``; the cube's rx count must match ``radar.rx_positions_m`` (else a
+    :class:`ConfigError` naming that field) and its chirp count the rig's labels."""
+    shape = tuple(int(v) for v in cube_shape)
+    if len(shape) != 5 or shape[-1] != 2:
+        raise EvalError(f"cube shape {shape} is not (chirp, rx, range, doppler, 2)")
+    if shape[0] != radar.n_chirps:
+        raise ConfigError(
+            f"radar.chirp_labels = {radar.chirp_labels!r} names {radar.n_chirps} chirps but "
+            f"the cubes hold {shape[0]}; fix the rig's [radar] section"
+        )
+    check_rx_geometry(radar, shape[1])
+    index = tuple(int(c) for c in chirps)
+    if not index or min(index) < 0 or max(index) >= shape[0] or len(set(index)) != len(index):
+        raise EvalError(f"chirp indices {list(index)!r} are not distinct indices 0..{shape[0] - 1}")
+    angles = azimuth_grid(radar, oversample)
+    return BeamformPlan(
+        chirps=index,
+        azimuth_rad=angles,
+        steering=steering_vectors(radar, angles),
+        n_leakage=leakage_gates(radar),
+        sampler=bev_sampler(grid, radar, angles, shape[2]),
+    )
+
+
+def beamform_frame(cube: np.ndarray, plan: BeamformPlan) -> np.ndarray:
+    """float32 (H, W) in [0, 1]: the normalised Bartlett map of one int16 cube
+    (C, n_rx, R, D, 2) looked up at every BEV cell (0 outside the HFOV and range)."""
+    power = range_azimuth_power(cube, plan.steering, plan.chirps)
+    return sample_bev(normalise_power(power, plan.n_leakage), plan.sampler)

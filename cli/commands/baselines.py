@@ -1,4 +1,5 @@
-"""``rdbev baselines``: write the random-prior or range-energy baseline's predictions."""
+"""``rdbev baselines``: write a baseline's predictions (random prior, range energy,
+beamform, cell prior)."""
 
 from __future__ import annotations
 
@@ -24,6 +25,11 @@ from .._common import echo_json, executor_options, reports_errors, storage_optio
     show_default=True,
     help="Sequences to predict.",
 )
+@click.option(
+    "--chirps",
+    metavar="LABELS",
+    help="beamform: chirp labels to sum, e.g. A, B, AB or A,C [default: all of the rig's].",
+)
 @click.option("--overwrite", is_flag=True, help="Replace an existing predictions store.")
 @click.option("--json", "as_json", is_flag=True, help="Print a summary as JSON.")
 @storage_options_option
@@ -35,6 +41,7 @@ def command(
     method: str,
     output: str,
     split: str,
+    chirps: str | None,
     overwrite: bool,
     as_json: bool,
     storage_options: tuple[str, ...],
@@ -45,13 +52,19 @@ def command(
 
     random-prior predicts the train split's occupied fraction of M_sup everywhere;
     range-energy maps the per-frame normalised mean RD magnitude per range gate onto
-    the cells at that distance from the radar.  Evaluate the store with `rdbev eval`.
+    the cells at that distance from the radar; beamform is delay-and-sum over the rx
+    antennas (the rig's rx_positions_m), its power summed over Doppler and the --chirps,
+    looked up at each cell's range and azimuth from the radar; cell-prior predicts each
+    cell's occupied frequency over the train split.  Formulas: docs/BASELINES.md.
+    Evaluate the store with `rdbev eval`.
 
     \b
     Examples:
       rdbev baselines drive.zarr --res 0.5 --method random-prior -o prior.zarr
       rdbev baselines drive.zarr --method range-energy -o energy.zarr --split all --overwrite
       rdbev baselines drive.zarr --method range-energy -o energy.zarr --workers 4
+      rdbev baselines drive.zarr --method beamform --chirps A -o beamform-a.zarr
+      rdbev baselines drive.zarr --method cell-prior -o cell-prior.zarr
     """
     options = parse_storage_options(storage_options) or None
     path = run_baseline(
@@ -64,6 +77,7 @@ def command(
         storage_options=options,
         workers=workers,
         scheduler=scheduler,
+        chirps=chirps,
     )
     preds = open_predictions(path)
     frames = sum(int(preds.probs(s).shape[0]) for s in preds.sequence_ids())

@@ -1,4 +1,4 @@
-"""The paper's two reference baselines, written as predictions stores.
+"""Baselines written as predictions stores: the paper's two and two more.
 
 - **random-prior**: every cell of every frame gets the constant
   ``pos_frac_train = (occupied cells) / (M_sup cells)`` counted over all frames of the
@@ -12,6 +12,22 @@
   its centre from the radar (:func:`~rdbev_data.eval.bands.cell_polar`); cells beyond
   the last range gate get 0.  This assumes azimuthal symmetry, as in the paper.
 
+Two more, beyond the paper:
+
+- **beamform**: delay-and-sum (Bartlett) beamforming of each frame over the rx antennas
+  with the rig's ``rx_positions_m``, ``carrier_hz`` and optional rx calibration:
+  ``P[r, theta] = sum over the chosen chirps c and every Doppler bin d of
+  |a(theta)^H x[c, :, r, d]|^2``, TX-RX leakage gates (nearer than 1 m) excluded,
+  ``log10`` and min-max normalised per frame, each BEV cell the bilinear lookup of that
+  map at its own range and azimuth from the radar (:mod:`rdbev_data.beamform` gives the
+  steering convention, the angle grid and the details).  ``chirps`` picks the chirp
+  labels of the rig to sum (:func:`parse_chirps`; default all of them, A+B on the
+  reference rig).
+- **cell-prior**: every frame gets the same map, each cell's occupied frequency over
+  the TRAIN split, ``occupied / (free + occupied)`` counted at that cell over all train
+  frames; a cell that is never in M_sup in the train split gets ``pos_frac_train``, the
+  random prior's constant.  It shows how much of an AP a fixed spatial prior explains.
+
 :func:`run_baseline` writes one sequence per task through :mod:`rdbev_data.parallel`
 (serial, ``workers`` local processes or the Dask cluster at ``scheduler``); the store's
 root record is this process's.
@@ -20,30 +36,35 @@ root record is this process's.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from .. import beamform as bf
 from ..config import GridSpec, RadarConfig
-from ..errors import EvalError, LabelError
+from ..errors import ConfigError, EvalError, LabelError
 from .bands import cell_polar
 from .evaluation import open_dataset_arg, parse_res, parse_split
 from .predictions import PredictionWriter, SequenceTarget, write_sequence_group
 
 __all__ = [
     "BASELINES",
+    "CellPrior",
     "label_grid",
     "normalise_profile",
+    "parse_chirps",
     "range_energy_frame",
     "range_gate_map",
     "range_profile",
     "run_baseline",
+    "train_cell_prior",
     "train_pos_frac",
 ]
 
-BASELINES = ("random-prior", "range-energy")
+BASELINES = ("random-prior", "range-energy", "beamform", "cell-prior")
+AZIMUTH_OVERSAMPLE = 4
 LABEL_BLOCK_FRAMES = 64
 CUBE_BLOCK_FRAMES = 16
 _GRID_FIELDS = ("res_m", "x_min_m", "x_max_m", "y_min_m", "y_max_m")
@@ -65,15 +86,14 @@ def label_grid(dataset: Any, res_key: str) -> GridSpec:
     return GridSpec(res_m=float(res_key))
 
 
-def train_pos_frac(dataset: Any, res_key: str) -> tuple[float, int, int]:
-    """(pos_frac, M_sup cells, frames) over the TRAIN split labels at ``res_key``."""
+def _train_label_blocks(dataset: Any, res_key: str, what: str) -> Iterator[np.ndarray]:
+    """uint8 (k, H, W) label blocks of every TRAIN sequence at ``res_key``."""
     infos = dataset.sequences("train")
     if not infos:
         raise EvalError(
-            f"{dataset.location}: no train sequences; the random prior is estimated on the "
+            f"{dataset.location}: no train sequences; the {what} is estimated on the "
             "train split labels"
         )
-    positives = cells = frames = 0
     for info in infos:
         try:
             labels = dataset.sequence(info.id).labels(res_key)
@@ -82,14 +102,56 @@ def train_pos_frac(dataset: Any, res_key: str) -> tuple[float, int, int]:
                 f"{exc}; build them with `rdbev labels DATASET --res {res_key}`"
             ) from None
         for start in range(0, info.n_frames, LABEL_BLOCK_FRAMES):
-            states = np.asarray(labels[start : start + LABEL_BLOCK_FRAMES])
-            counts = np.bincount(states.reshape(-1), minlength=4)
-            positives += int(counts[3])
-            cells += int(counts[2] + counts[3])
-            frames += states.shape[0]
+            yield np.asarray(labels[start : start + LABEL_BLOCK_FRAMES])
+
+
+def train_pos_frac(dataset: Any, res_key: str) -> tuple[float, int, int]:
+    """(pos_frac, M_sup cells, frames) over the TRAIN split labels at ``res_key``."""
+    positives = cells = frames = 0
+    for states in _train_label_blocks(dataset, res_key, "random prior"):
+        counts = np.bincount(states.reshape(-1), minlength=4)
+        positives += int(counts[3])
+        cells += int(counts[2] + counts[3])
+        frames += states.shape[0]
     if cells == 0:
         raise EvalError(f"{dataset.location}: the train labels at {res_key} m hold no M_sup cell")
     return positives / cells, cells, frames
+
+
+class CellPrior(NamedTuple):
+    """The cell prior of a dataset's TRAIN split at one resolution: ``prior`` float64
+    (H, W) ``occupied / (free + occupied)`` per cell (``pos_frac`` where ``support`` is
+    0), ``support`` int64 (H, W) each cell's M_sup count, the ``frames`` counted and
+    ``pos_frac`` the overall occupied fraction of M_sup (the random prior's)."""
+
+    prior: np.ndarray
+    support: np.ndarray
+    frames: int
+    pos_frac: float
+
+
+def train_cell_prior(dataset: Any, res_key: str, grid: GridSpec) -> CellPrior:
+    """The :class:`CellPrior` of the TRAIN split labels at ``res_key`` on ``grid``."""
+    occupied = np.zeros(grid.shape, np.int64)
+    support = np.zeros(grid.shape, np.int64)
+    frames = 0
+    for states in _train_label_blocks(dataset, res_key, "cell prior"):
+        if states.shape[1:] != grid.shape:
+            raise EvalError(
+                f"{dataset.location}: train labels at {res_key} m have shape "
+                f"{states.shape[1:]}, not the grid's {grid.shape}"
+            )
+        occupied += np.count_nonzero(states == 3, axis=0)
+        support += np.count_nonzero(states >= 2, axis=0)
+        frames += states.shape[0]
+    total = int(support.sum())
+    if total == 0:
+        raise EvalError(f"{dataset.location}: the train labels at {res_key} m hold no M_sup cell")
+    fallback = float(occupied.sum()) / total
+    prior = np.full(grid.shape, fallback, np.float64)
+    seen = support > 0
+    prior[seen] = occupied[seen] / support[seen]
+    return CellPrior(prior, support, frames, fallback)
 
 
 def range_profile(cubes: np.ndarray) -> np.ndarray:
@@ -133,6 +195,47 @@ def range_energy_frame(cube: np.ndarray, grid: GridSpec, radar: RadarConfig) -> 
     return _project(profile, gates)[0]
 
 
+def parse_chirps(spec: str | Sequence[str] | None, labels: Sequence[str]) -> tuple[int, ...]:
+    """Chirp indices (in the rig's order) of a chirp selection over the rig's ``labels``.
+
+    ``None`` selects every chirp; a string is comma-separated labels (``"A,C"``), one
+    label (``"B"``) or, when every character is a label, their concatenation (``"AB"``
+    is A+B); a sequence is the labels themselves.  Unknown or repeated labels are an
+    :class:`EvalError` naming the rig's labels.
+    """
+    names = tuple(labels)
+    if spec is None:
+        return tuple(range(len(names)))
+    if isinstance(spec, str):
+        text = spec.strip()
+        if "," in text:
+            parts = [part.strip() for part in text.split(",")]
+        elif text in names:
+            parts = [text]
+        else:
+            parts = list(text)
+    else:
+        parts = [str(part) for part in spec]
+    known = ", ".join(names)
+    unknown = [part for part in parts if part not in names]
+    if not parts or unknown:
+        what = f"unknown label(s) {', '.join(map(repr, unknown))}" if unknown else "no label"
+        raise EvalError(
+            f"chirps {spec!r}: {what}; pick from the rig's chirp labels {known} (e.g. A, A,B or AB)"
+        )
+    if len(set(parts)) != len(parts):
+        raise EvalError(f"chirps {spec!r}: a label is given twice; the rig's labels are {known}")
+    return tuple(sorted(names.index(part) for part in parts))
+
+
+class _TaskSpec(NamedTuple):
+    """What a baseline task computes: a ``constant`` float16 (H, W) frame for every
+    frame (priors), the beamformer's ``plan``, or range-energy when both are None."""
+
+    constant: np.ndarray | None = None
+    plan: bf.BeamformPlan | None = None
+
+
 def run_baseline(
     location: Any,
     res: str | float,
@@ -145,20 +248,26 @@ def run_baseline(
     progress: Callable[[int], None] | None = None,
     workers: int = 1,
     scheduler: str | None = None,
+    chirps: str | Sequence[str] | None = None,
 ) -> Path:
     """Write the ``method`` baseline's predictions for ``split`` ("val", "train" or "all")
     of the dataset at ``location`` to the predictions store ``out``; returns ``out``.
 
-    One task per sequence, run by ``workers`` local processes or the Dask cluster at
-    ``scheduler`` (or ``DASK_SCHEDULER_ADDRESS``); tasks in other processes open the
-    dataset at its location, so an opened dataset passed as ``location`` must be one
-    :func:`~rdbev_data.store.open_dataset` can reopen there.  ``progress`` gets the
-    number of frames written so far after each sequence.
+    ``chirps`` (beamform only) selects the chirp labels to sum (:func:`parse_chirps`;
+    default every chirp of the rig).  One task per sequence, run by ``workers`` local
+    processes or the Dask cluster at ``scheduler`` (or ``DASK_SCHEDULER_ADDRESS``);
+    tasks in other processes open the dataset at its location, so an opened dataset
+    passed as ``location`` must be one :func:`~rdbev_data.store.open_dataset` can
+    reopen there.  ``progress`` gets the number of frames written so far after each
+    sequence.  Everything is checked (the rig's geometry included) before the store
+    is created.
     """
     from ..parallel import make_executor
 
     if method not in BASELINES:
         raise EvalError(f"baseline {method!r} is not one of {BASELINES}")
+    if chirps is not None and method != "beamform":
+        raise EvalError(f"chirps {chirps!r} apply to the beamform baseline only, not {method!r}")
     res_key = parse_res(res)
     wanted = parse_split(split)
     ds = open_dataset_arg(location, storage_options)
@@ -166,23 +275,8 @@ def run_baseline(
     if not infos:
         raise EvalError(f"{ds.location}: the dataset has no sequences in split {split!r}")
     grid = label_grid(ds, res_key)
-    prior: np.float16 | None = None
-    if method == "random-prior":
-        pos_frac, cells, frames = train_pos_frac(ds, res_key)
-        prior = np.float16(pos_frac)
-        params: dict[str, Any] = {
-            "pos_frac_train": pos_frac,
-            "value": float(prior),
-            "train_cells": cells,
-            "train_frames": frames,
-        }
-    else:
-        params = {
-            "magnitude": "mean over chirp, rx, doppler of sqrt(re^2 + im^2)",
-            "normalisation": "min-max per frame",
-            "range_gate_m": ds.rig.radar.range_gate_m,
-            "range_from": "radar",
-        }
+    radar = ds.rig.radar
+    spec, params = _prepare(ds, res_key, grid, method, infos[0].id, chirps)
     producer = {"kind": "baseline", "name": method, "params": params}
     out_path = Path(out)
     executor = make_executor(min(workers, len(infos)), scheduler)
@@ -194,7 +288,7 @@ def run_baseline(
             out_path, ds, grid, producer, overwrite=overwrite, split=split
         ) as writer:
             targets = [writer.target(info.id) for info in infos]
-            tasks = [(source, options, t, ds.rig.radar, prior) for t in targets]
+            tasks = [(source, options, t, radar, spec) for t in targets]
             done = 0
             for target, n_frames in zip(
                 targets, executor.map(_baseline_sequence, tasks), strict=True
@@ -208,20 +302,83 @@ def run_baseline(
     return out_path
 
 
+def _prepare(
+    ds: Any,
+    res_key: str,
+    grid: GridSpec,
+    method: str,
+    first_seq: str,
+    chirps: str | Sequence[str] | None,
+) -> tuple[_TaskSpec, dict[str, Any]]:
+    """The task spec and the producer params of ``method`` (priors counted here)."""
+    radar = ds.rig.radar
+    if method == "random-prior":
+        pos_frac, cells, frames = train_pos_frac(ds, res_key)
+        prior = np.float16(pos_frac)
+        return _TaskSpec(constant=np.full(grid.shape, prior, np.float16)), {
+            "pos_frac_train": pos_frac,
+            "value": float(prior),
+            "train_cells": cells,
+            "train_frames": frames,
+        }
+    if method == "cell-prior":
+        counted = train_cell_prior(ds, res_key, grid)
+        return _TaskSpec(constant=counted.prior.astype(np.float16)), {
+            "prior": "occupied / (free + occupied) per cell over the train split",
+            "train_frames": counted.frames,
+            "train_cells": int(counted.support.sum()),
+            "cells_without_support": int(np.count_nonzero(counted.support == 0)),
+            "without_support": "pos_frac_train",
+            "pos_frac_train": counted.pos_frac,
+        }
+    if method == "range-energy":
+        return _TaskSpec(), {
+            "magnitude": "mean over chirp, rx, doppler of sqrt(re^2 + im^2)",
+            "normalisation": "min-max per frame",
+            "range_gate_m": radar.range_gate_m,
+            "range_from": "radar",
+        }
+    index = parse_chirps(chirps, radar.chirp_labels)
+    cube_shape = np.asarray(ds.sequence(first_seq).cubes(0, 1)).shape[1:]
+    try:
+        plan = bf.beamform_plan(grid, radar, cube_shape, index, AZIMUTH_OVERSAMPLE)
+    except ConfigError as exc:
+        raise ConfigError(f"{ds.location} (dataset record rig): {exc}") from None
+    step = float(plan.azimuth_rad[1] - plan.azimuth_rad[0])
+    return _TaskSpec(plan=plan), {
+        "chirps": [radar.chirp_labels[i] for i in index],
+        "power": "sum over the chirps and every Doppler bin of |a(theta)^H x|^2 (Bartlett)",
+        "steering": "a_n = g_n exp(+j 2 pi d_n sin(theta) / lambda)",
+        "rx_positions_m": list(radar.rx_positions_m),
+        "carrier_hz": radar.carrier_hz,
+        "rx_calibration": bool(radar.rx_gain or radar.rx_phase_deg),
+        "azimuth_oversample": AZIMUTH_OVERSAMPLE,
+        "n_azimuth": int(plan.azimuth_rad.size),
+        "azimuth_step_deg": float(np.degrees(step)),
+        "leakage_range_m": bf.LEAKAGE_RANGE_M,
+        "leakage_gates": plan.n_leakage,
+        "normalisation": "log10(P + 1e-6 max P), min-max per frame",
+        "interpolation": "bilinear in range gate and azimuth",
+        "range_from": "radar",
+    }
+
+
 def _baseline_sequence(
     source: Any,
     storage_options: dict[str, Any] | None,
     target: SequenceTarget,
     radar: RadarConfig,
-    prior: np.float16 | None,
+    spec: _TaskSpec,
 ) -> int:
-    """Write one sequence's baseline predictions (a task: it owns that sequence's group):
-    the random prior's constant ``prior``, or range-energy when it is None."""
-    if prior is not None:
-        frames = _constant_frames(target.n_frames, target.grid, prior)
+    """Write one sequence's baseline predictions (a task: it owns that sequence's group)."""
+    if spec.constant is not None:
+        frames = _constant_frames(target.n_frames, spec.constant)
     else:
         seq = open_dataset_arg(source, storage_options).sequence(target.seq_id)
-        frames = _range_energy_frames(seq, target.grid, radar)
+        if spec.plan is not None:
+            frames = _beamform_frames(seq, spec.plan)
+        else:
+            frames = _range_energy_frames(seq, target.grid, radar)
     return write_sequence_group(target, frames)
 
 
@@ -230,8 +387,7 @@ def _task_location(location: str) -> str:
     return location if "://" in location else os.path.abspath(location)
 
 
-def _constant_frames(n_frames: int, grid: GridSpec, value: np.float16) -> Iterator[np.ndarray]:
-    frame = np.full(grid.shape, value, dtype=np.float16)
+def _constant_frames(n_frames: int, frame: np.ndarray) -> Iterator[np.ndarray]:
     for _ in range(n_frames):
         yield frame
 
@@ -244,3 +400,8 @@ def _range_energy_frames(seq: Any, grid: GridSpec, radar: RadarConfig) -> Iterat
         if gates is None:
             gates = range_gate_map(grid, radar, profiles.shape[-1])
         yield from _project(profiles, gates).astype(np.float16)
+
+
+def _beamform_frames(seq: Any, plan: bf.BeamformPlan) -> Iterator[np.ndarray]:
+    for i in range(seq.n_frames):
+        yield bf.beamform_frame(np.asarray(seq.cube(i)), plan).astype(np.float16)

@@ -473,15 +473,25 @@ def _not_found(location: str) -> EvalError:
     )
 
 
-_BASELINE_NAMES = {"random-prior": "Random prior", "range-energy": "Range-energy projection"}
+_BASELINE_NAMES = {
+    "random-prior": "Random prior",
+    "range-energy": "Range-energy projection",
+    "beamform": "Beamform",
+    "cell-prior": "Cell prior",
+}
 
 
 def method_name(producer: dict[str, Any]) -> str:
-    """Table row name of a producer: its ``"name"`` ("random-prior" -> "Random prior"),
-    or "Model <first 8 hex of checkpoint_sha256>" for an unnamed model."""
+    """Table row name of a producer: its ``"name"`` ("random-prior" -> "Random prior";
+    the beamform baseline with its chirps, "Beamform (A+B)"), or "Model <first 8 hex of
+    checkpoint_sha256>" for an unnamed model."""
     name = producer.get("name")
     if isinstance(name, str) and name:
-        return _BASELINE_NAMES.get(name, name)
+        text = _BASELINE_NAMES.get(name, name)
+        chirps = (producer.get("params") or {}).get("chirps") if name == "beamform" else None
+        if isinstance(chirps, list) and chirps:
+            text += f" ({'+'.join(map(str, chirps))})"  # "Beamform (A+B)"
+        return text
     sha = producer.get("checkpoint_sha256")
     if isinstance(sha, str) and sha:
         return f"Model {sha[:8]}"
