@@ -80,7 +80,7 @@ def _one_error_line(result: Any) -> str:
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("method", ["random-prior", "range-energy"])
+@pytest.mark.parametrize("method", ["random-prior", "range-energy", "beamform"])
 def test_baselines_on_processes_and_dask_equal_serial(
     dataset: Path, tmp_path: Path, dask_cluster: Any, method: str, monkeypatch: Any
 ) -> None:
