@@ -8,7 +8,8 @@
 - :mod:`.accumulate`: :class:`EvalAccumulator`, streaming over frames in constant memory.
 - :mod:`.bands`: range and azimuth bands measured from the radar (:data:`PAPER_BANDS`).
 - :func:`evaluate`: a dataset's labels against a predictions store -> :class:`EvalResult`.
-- :mod:`.baselines`: random prior and range-energy projection, :func:`run_baseline`.
+- :mod:`.baselines`: random prior, range-energy projection, beamform and cell prior,
+  :func:`run_baseline`.
 - :mod:`.report` (tables) and :mod:`.plots` (PR curves; needs the viz extra).
 """
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,14 +130,12 @@ def test_calibration_values_and_checks() -> None:
         RadarConfig(rx_phase_deg=(0.0,) * 7 + (math.nan,))
 
 
-def test_calibration_round_trips_through_rig_toml(tmp_path: object) -> None:
-    from pathlib import Path
-
+def test_calibration_round_trips_through_rig_toml(tmp_path: Path) -> None:
     rig = load_rig(None)
     radar = dataclasses.replace(
         rig.radar, rx_gain=tuple(1.0 + 0.1 * i for i in range(8)), rx_phase_deg=(5.0,) * 8
     )
-    path = Path(str(tmp_path)) / "rig.toml"
+    path = tmp_path / "rig.toml"
     path.write_text(rig_to_toml(dataclasses.replace(rig, radar=radar)))
     assert load_rig(path).radar == radar
     path.write_text(rig_to_toml(rig))

@@ -255,3 +255,17 @@ def test_cell_prior_needs_train_labels(tmp_path: Path, small_grid: GridSpec) -> 
     ds.sequence("t").labels_by_res["2.0"][:] = 1
     with pytest.raises(EvalError, match="hold no M_sup cell"):
         run_baseline(ds, 2.0, "cell-prior", tmp_path / "x.zarr")
+
+
+def test_cli_beamform_then_eval(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    ds = beamform_dataset(small_rig(), n_frames=2)
+    monkeypatch.setattr("rdbev_data.store.open_dataset", lambda location, storage_options=None: ds)
+    out = str(tmp_path / "bf.zarr")
+    runner = CliRunner()
+    args = ["baselines", "fake.zarr", "--res", "1.0", "--method", "beamform", "-o", out]
+    result = runner.invoke(cli, [*args, "--chirps", "AB", "--split", "all"])
+    assert result.exit_code == 0, result.output
+    assert result.stdout.startswith(f"wrote {out}: beamform at 1.0 m for split all, 2 sequences")
+    result = runner.invoke(cli, ["eval", "fake.zarr", out, "--res", "1.0"])
+    assert result.exit_code == 0, result.output
+    assert "Beamform (A+B)" in result.stdout and "Edges (15-32 deg)" in result.stdout
