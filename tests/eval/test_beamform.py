@@ -72,6 +72,27 @@ def test_kernel_matches_reference(shape: tuple[int, int, int, int], chirps: list
     np.testing.assert_allclose(got, expected, rtol=2e-6, atol=1e-6 * expected.max())
 
 
+def test_covariance_is_exact() -> None:
+    """The kernel's per-gate covariance equals an integer numpy computation bit for bit
+    (the power then differs from the reference above only by float rounding)."""
+    from rdbev_data.beamform import _covariance
+
+    rng = np.random.default_rng(5)
+    cube = rng.integers(-32768, 32768, size=(3, 6, 7, 64, 2), dtype=np.int16)
+    chirps = np.array([0, 2])
+    got = np.zeros((7, 6, 6, 2))
+    _covariance(cube, chirps, got)
+    x = cube[chirps].astype(np.int64)
+    re, im = x[..., 0], x[..., 1]  # (c, n, r, d)
+    # x_i conj(x_j) = (re_i re_j + im_i im_j) + j (im_i re_j - re_i im_j), in int64
+    s_re = np.einsum("cird,cjrd->rij", re, re) + np.einsum("cird,cjrd->rij", im, im)
+    s_im = np.einsum("cird,cjrd->rij", im, re) - np.einsum("cird,cjrd->rij", re, im)
+    upper = np.triu(np.ones((6, 6), bool))
+    np.testing.assert_array_equal(got[:, upper, 0], s_re[:, upper].astype(np.float64))
+    np.testing.assert_array_equal(got[:, upper, 1], s_im[:, upper].astype(np.float64))
+    assert np.all(got[:, ~upper] == 0.0)
+
+
 def test_kernel_refusals() -> None:
     steering = steering_vectors(SMALL, azimuth_grid(SMALL))
     cube = np.zeros(SMALL.cube_shape, np.int16)
