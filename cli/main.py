@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "predict": "Write a trained model's predictions (needs the torch extra).",
     "eval": "Evaluate predictions: AP, IoU, UHR and bands, as in the paper.",
     "viz": "Draw figures like the paper's (needs the viz extra).",
+    "view": "Write a sequence for the Rerun or Foxglove viewer (needs the view extra).",
     "export": "Copy a dataset (or a subset) as unsharded Zarr v2 for older readers.",
     "demo": "Run the whole pipeline on simulated data.",
 }

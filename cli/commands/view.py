@@ -1,0 +1,124 @@
+"""``rdbev view``: a sequence as a Rerun recording or a Foxglove MCAP file."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from rdbev_data.store import parse_storage_options
+from rdbev_data.view import POINT_COLOURS, ViewReport, spawn_viewer, viewer_command, write_view
+
+from .._common import echo_json, reports_errors, storage_options_option
+
+
+@click.command("view")
+@click.argument("dataset")
+@click.option("--sequence", "sequence_id", required=True, help="Sequence id to write.")
+@click.option("--frames", help="Frames A:B of the sequence (Python slice bounds). [default: all]")
+@click.option("--res", type=float, default=0.5, show_default=True, help="Label resolution (m).")
+@click.option(
+    "--preds", multiple=True, metavar="PREDS", help="Predictions store to show (repeatable)."
+)
+@click.option("--rx", type=int, help="RD maps of this rx. [default: the mean over rx]")
+@click.option(
+    "--point-colours",
+    type=click.Choice(POINT_COLOURS),
+    default="state",
+    show_default=True,
+    help="Colour LiDAR points by their cell's label state or by height.",
+)
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="OUT.rrd (Rerun) or OUT.mcap (Foxglove).",
+)
+@click.option("--spawn", is_flag=True, help="Open the .rrd in the Rerun viewer when written.")
+@storage_options_option
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@reports_errors
+def command(
+    dataset: str,
+    sequence_id: str,
+    frames: str | None,
+    res: float,
+    preds: tuple[str, ...],
+    rx: int | None,
+    point_colours: str,
+    output: str,
+    spawn: bool,
+    storage_options: tuple[str, ...],
+    as_json: bool,
+) -> None:
+    """Write one sequence of DATASET for Rerun (.rrd) or Foxglove (.mcap).
+
+    Per frame, on the sensors' times: LiDAR points (coloured by label state or height),
+    the label grid, the RD magnitude per chirp, the beamformed range-azimuth power, each
+    PREDS store's probabilities, the radar HFOV and the rig's radar and LiDAR frames;
+    the frame index, split and pairing offset as values and a log line.  Frames are read
+    one at a time, so long sequences need no more memory than short ones.  DATASET and
+    PREDS may be paths or URLs.
+
+    \b
+    Examples:
+      rdbev view drive.zarr --sequence seq_0000-000 -o seq0.rrd --spawn
+      rdbev view drive.zarr --sequence seq_0000-000 --frames 0:200 --preds model.zarr -o seq0.mcap
+    """
+    if spawn:
+        viewer_command(output)
+    options = parse_storage_options(storage_options) or None
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn(f"view {sequence_id}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+        disable=as_json or not console.is_terminal,
+    ) as bar:
+        task: list[Any] = []
+
+        def progress(done: int, total: int) -> None:
+            if not task:
+                task.append(bar.add_task("frames", total=total))
+            bar.update(task[0], completed=done)
+
+        report = write_view(
+            dataset,
+            sequence_id,
+            output,
+            frames=frames,
+            res=res,
+            preds=preds,
+            rx=rx,
+            point_colours=point_colours,
+            storage_options=options,
+            progress=progress,
+        )
+    if as_json:
+        echo_json(report.to_dict())
+    else:
+        click.echo(_text(report))
+    if spawn:
+        spawn_viewer(report.path)
+
+
+def _text(report: ViewReport) -> str:
+    shown = ["points", "RD"]
+    if report.labels:
+        shown.append("labels")
+    if report.range_azimuth:
+        shown.append("range-azimuth")
+    shown += [f"predictions {name}" for name in report.predictions]
+    lines = [
+        f"wrote {report.path} ({report.format}, {report.size_bytes / 1e6:.1f} MB): "
+        f"{report.sequence_id} ({report.split}) frames {report.first_frame}..{report.last_frame} "
+        f"({report.frames}), {sum(report.messages.values())} messages: {', '.join(shown)}"
+    ]
+    lines += [f"note: {note}" for note in report.notes]
+    return "\n".join(lines)
