@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -25,28 +24,38 @@ import numpy as np
 
 def read_frame(path: Path, frame: int | None) -> tuple[int, dict[str, dict[str, Any]]]:
     """The frame shown (the middle one when ``frame`` is None) and, per entity, its
-    components at that frame (latest at or before it) or static."""
+    components at that frame, or its static ones."""
     from rerun.chunk import RrdReader
 
-    rows: dict[str, list[tuple[int, dict[str, Any]]]] = defaultdict(list)
+    frames = sorted(
+        {
+            f
+            for chunk in RrdReader(path).stream().filter(content="/log")
+            for f in chunk.to_record_batch().column("frame").to_pylist()
+        }
+    )
+    if not frames:
+        raise SystemExit(f"{path}: no frames in the recording")
+    chosen = frames[len(frames) // 2] if frame is None else frame
+    if chosen not in frames:
+        raise SystemExit(
+            f"{path}: frame {chosen} is not in the recording ({frames[0]}..{frames[-1]})"
+        )
+    state: dict[str, dict[str, Any]] = {}
     for chunk in RrdReader(path).stream():
         batch = chunk.to_record_batch()
-        names = [n for n in batch.schema.names if n not in ("rerun.controls.RowId", "frame", "time")]
-        frames = batch.column("frame").to_pylist() if not chunk.is_static else None
-        for k in range(batch.num_rows):
+        if chunk.is_static:
+            rows = range(batch.num_rows)
+        else:
+            rows = np.flatnonzero(batch.column("frame").to_numpy() == chosen).tolist()
+        names = [
+            n for n in batch.schema.names if n not in ("rerun.controls.RowId", "frame", "time")
+        ]
+        for k in rows:
             values = {n: batch.column(n)[k].as_py() for n in names}
-            rows[chunk.entity_path].append((-1 if frames is None else frames[k], values))
-    indices = sorted({f for entity in rows.values() for f, _ in entity if f >= 0})
-    if not indices:
-        raise SystemExit(f"{path}: no frames in the recording")
-    chosen = indices[len(indices) // 2] if frame is None else frame
-    if chosen not in indices:
-        raise SystemExit(f"{path}: frame {chosen} is not in the recording ({indices[0]}..{indices[-1]})")
-    state: dict[str, dict[str, Any]] = {}
-    for entity, entries in rows.items():
-        for f, values in sorted(entries, key=lambda e: e[0]):
-            if f <= chosen:
-                state.setdefault(entity, {}).update({k: v for k, v in values.items() if v is not None})
+            state.setdefault(chunk.entity_path, {}).update(
+                {n: v for n, v in values.items() if v is not None}
+            )
     return chosen, state
 
 
@@ -79,15 +88,23 @@ def draw(path: Path, frame: int | None, out: Path) -> None:
     props = state.get("/__properties/rdbev", {})
     preds = sorted(e for e in state if e.startswith("/world/lidar/predictions/"))
     rd = tensor(state["/radar/rd"])
-    panels = ["bev", *[f"rd{c}" for c in range(rd.shape[0])], *preds]
+    # top row: the BEV layers; bottom row: the radar's own maps
+    top = ["bev", *preds]
     if "/world/lidar/radar_power" in state:
-        panels.append("/world/lidar/radar_power")
+        top.append("/world/lidar/radar_power")
+    bottom = [f"rd{c}" for c in range(rd.shape[0])]
     if "/radar/range_azimuth" in state:
-        panels.append("ra")
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.8 * len(panels), 4.4), dpi=100)
+        bottom.append("ra")
+    cols = max(len(top), len(bottom))
+    fig, axes = plt.subplots(2, cols, figsize=(4.2 * cols, 8.4), dpi=100, squeeze=False)
+    for row, names in enumerate((top, bottom)):
+        for ax in axes[row, len(names) :]:
+            ax.axis("off")
     outline = np.array(state["/world/lidar/hfov"]["LineStrips3D:strips"][0])
     radar = state["/world/lidar/radar"]
-    for ax, panel in zip(np.atleast_1d(axes), panels, strict=True):
+    placed = [(axes[0, k], p) for k, p in enumerate(top)]
+    placed += [(axes[1, k], p) for k, p in enumerate(bottom)]
+    for ax, panel in placed:
         if panel == "bev" or panel.startswith("/world/"):
             if panel == "bev":
                 image, extent = grid_map(state["/world/lidar/labels"])
@@ -114,16 +131,39 @@ def draw(path: Path, frame: int | None, out: Path) -> None:
             ax.set_ylabel("x [m] (forward)")
         elif panel.startswith("rd"):
             chirp = int(panel[2:])
-            ax.imshow(rd[chirp], origin="lower", aspect="auto", cmap="magma", vmin=-60, vmax=0)
-            ax.set_title(f"RD chirp {chirp} [dB]", fontsize=9)
-            ax.set_xlabel("Doppler bin (zero centred)")
-            ax.set_ylabel("range gate")
+            half = rd.shape[2] / 2 * props["doppler_bin_mps"][0]
+            top = rd.shape[1] * props["range_gate_m"][0]
+            ax.imshow(
+                rd[chirp],
+                origin="lower",
+                aspect="auto",
+                cmap="magma",
+                vmin=-60,
+                vmax=0,
+                extent=[-half, half, 0, top],
+                interpolation="nearest",
+            )
+            ax.set_title(f"RD magnitude, chirp {props['chirp_labels'][chirp]} [dB]", fontsize=9)
+            ax.set_xlabel("radial velocity [m/s]")
+            ax.set_ylabel("range [m]")
         else:
             ra = tensor(state["/radar/range_azimuth"])
-            ax.imshow(ra[:, ::-1], origin="lower", aspect="auto", cmap="magma", vmin=0, vmax=1)
-            ax.set_title("range-azimuth power", fontsize=9)
-            ax.set_xlabel("azimuth bin (left to the left)")
-            ax.set_ylabel("range gate")
+            azimuth = props["azimuth_deg"]
+            top = ra.shape[0] * props["range_gate_m"][0]
+            ax.imshow(
+                ra,
+                origin="lower",
+                aspect="auto",
+                cmap="magma",
+                vmin=0,
+                vmax=1,
+                extent=[azimuth[0], azimuth[-1], 0, top],
+                interpolation="nearest",
+            )
+            ax.invert_xaxis()
+            ax.set_title("range-azimuth power (normalised)", fontsize=9)
+            ax.set_xlabel("azimuth [deg] (left)")
+            ax.set_ylabel("range [m]")
     title = f"{props.get('sequence', ['?'])[0]} frame {chosen}, read back from {path.name}"
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()

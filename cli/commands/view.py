@@ -31,6 +31,11 @@ from .._common import echo_json, reports_errors, storage_options_option
     help="Colour LiDAR points by their cell's label state or by height.",
 )
 @click.option(
+    "--no-beamform",
+    is_flag=True,
+    help="Leave out the beamformed range-azimuth maps (faster on large rigs).",
+)
+@click.option(
     "-o",
     "--output",
     required=True,
@@ -49,6 +54,7 @@ def command(
     preds: tuple[str, ...],
     rx: int | None,
     point_colours: str,
+    no_beamform: bool,
     output: str,
     spawn: bool,
     storage_options: tuple[str, ...],
@@ -97,6 +103,7 @@ def command(
             preds=preds,
             rx=rx,
             point_colours=point_colours,
+            beamform=not no_beamform,
             storage_options=options,
             progress=progress,
         )

@@ -11,9 +11,9 @@ reference) and ``radar`` (on ``/tf``).
 | ``/lidar/points`` | ``foxglove.PointCloud`` | x, y, z, intensity (float32), state, red, green, blue, alpha (uint8) |
 | ``/labels`` | ``foxglove.Grid`` | state, red, green, blue, alpha (uint8) per cell |
 | ``/predictions/<name>`` | ``foxglove.Grid`` | probability (float32) per cell |
-| ``/radar/power_bev`` | ``foxglove.Grid`` | beamformed power on the BEV grid (float32), when shown |
+| ``/radar/power_bev`` | ``foxglove.Grid`` | beamformed power on the BEV grid (float32) |
 | ``/radar/rd/<chirp>`` | ``foxglove.RawImage`` | RD magnitude, rgb8 magma over -60..0 dB, range up |
-| ``/radar/range_azimuth`` | ``foxglove.RawImage`` | beamformed power, rgb8 magma, range up, when shown |
+| ``/radar/range_azimuth`` | ``foxglove.RawImage`` | beamformed power, rgb8 magma, range up, left azimuths left |
 | ``/frame`` | JSON schema | sequence, split, index, radar and LiDAR times, offset_ms |
 | ``/log`` | ``foxglove.Log`` | one line per frame |
 
@@ -131,6 +131,12 @@ class FoxgloveSink:
                 "split": scene.split,
                 "first_frame": str(scene.frames[0]),
                 "last_frame": str(scene.frames[-1]),
+                "chirp_labels": ",".join(scene.rig.radar.chirp_labels),
+                "range_gate_m": repr(scene.rig.radar.range_gate_m),
+                "doppler_bin_mps": repr(scene.rig.radar.doppler_bin_mps),
+                "azimuth_deg": ""
+                if scene.azimuth_deg is None
+                else ",".join(f"{a:.4f}" for a in scene.azimuth_deg),
                 "toolkit_version": scene.toolkit_version,
             },
         )
@@ -280,7 +286,8 @@ class FoxgloveSink:
             topic = f"/predictions/{name}"
             self._log(topic, self._float_grid(radar_t, prob, "probability", layer), radar_t)
         if frame.range_azimuth is not None:
-            rgb = colour_map_rgb(frame.range_azimuth, 0.0, 1.0, "magma")
+            # azimuth grows to the left, so the first angle is the rightmost column
+            rgb = colour_map_rgb(frame.range_azimuth[:, ::-1], 0.0, 1.0, "magma")
             self._log("/radar/range_azimuth", self._image(radar_t, rgb), radar_t)
         if frame.power_bev is not None:
             layer = len(scene.prediction_names) + 1

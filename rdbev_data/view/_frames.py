@@ -4,7 +4,10 @@
 stores against the dataset and the label grid) and returns a :class:`ViewSource`;
 iterating it reads frame after frame from the dataset (one cube, one LiDAR scan, one
 label grid and one probability grid per store at a time, so memory does not grow with
-the sequence) and yields :class:`ViewFrame` records.  Display conventions follow
+the sequence) and yields :class:`ViewFrame` records.  The range-azimuth map is
+:mod:`rdbev_data.beamform`'s Bartlett power over all chirps and Doppler bins,
+normalised per frame (:func:`~rdbev_data.beamform.normalise_power`) and sampled onto
+the BEV grid (:func:`~rdbev_data.beamform.sample_bev`).  Display conventions follow
 :mod:`rdbev_data.viz`: RD magnitude in dB relative to each chirp's peak with zero
 Doppler centred, label colours :data:`rdbev_data.viz.STATE_COLOURS`.
 """
@@ -21,8 +24,18 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..config import GridSpec, format_res
-from ..errors import EvalError
+from ..beamform import (
+    BevSampler,
+    azimuth_grid,
+    bev_sampler,
+    leakage_gates,
+    normalise_power,
+    range_azimuth_power,
+    sample_bev,
+    steering_vectors,
+)
+from ..config import GridSpec, RadarConfig, format_res
+from ..errors import ConfigError, EvalError
 from ..eval import method_name, open_predictions
 from ..store import CheckedArray, open_dataset
 from ..viz import STATE_COLOURS
@@ -143,6 +156,32 @@ def colour_map_rgb(values: np.ndarray, lo: float, hi: float, name: str) -> np.nd
 
 
 @dataclass(frozen=True)
+class _Beamformer:
+    """What the range-azimuth maps of a rig need, computed once."""
+
+    steering: np.ndarray
+    chirps: tuple[int, ...]
+    n_leakage: int
+    sampler: BevSampler
+
+    @classmethod
+    def for_rig(cls, radar: RadarConfig, grid: GridSpec) -> tuple[_Beamformer, np.ndarray]:
+        """The beamformer and its azimuths (rad); :class:`ConfigError` when the rig's
+        rx geometry cannot be beamformed."""
+        azimuth = azimuth_grid(radar)
+        steering = steering_vectors(radar, azimuth)
+        sampler = bev_sampler(grid, radar, azimuth, radar.n_range)
+        return cls(steering, tuple(range(radar.n_chirps)), leakage_gates(radar), sampler), azimuth
+
+    def maps(self, cube: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(range, K) normalised power and its (H, W) BEV sampling."""
+        power = normalise_power(
+            range_azimuth_power(cube, self.steering, self.chirps), self.n_leakage
+        )
+        return power, sample_bev(power, self.sampler)
+
+
+@dataclass(frozen=True)
 class _Store:
     location: str
     name: str
@@ -152,15 +191,24 @@ class _Store:
 
 class ViewSource:
     """The frames of one request; iterate for :class:`ViewFrame` records, one read at a
-    time.  Build it with :func:`open_view_source`."""
+    time.  ``notes`` say what was left out of the request and why.  Build it with
+    :func:`open_view_source`."""
 
     def __init__(
-        self, scene: ViewScene, seq: Any, label_key: str | None, stores: Sequence[_Store]
+        self,
+        scene: ViewScene,
+        seq: Any,
+        label_key: str | None,
+        stores: Sequence[_Store],
+        beamformer: _Beamformer | None,
+        notes: Sequence[str] = (),
     ) -> None:
         self.scene = scene
         self._seq = seq
         self._label_key = label_key
         self._stores = tuple(stores)
+        self._beamformer = beamformer
+        self.notes = tuple(notes)
 
     def __len__(self) -> int:
         return len(self.scene.frames)
@@ -177,6 +225,8 @@ class ViewSource:
         if self._label_key is not None:
             state = np.asarray(seq.labels(self._label_key)[i], np.uint8)
         point_state, point_rgb = self._point_colours(points, state)
+        cube = np.asarray(seq.cube(i))
+        power, power_bev = (None, None) if self._beamformer is None else self._beamformer.maps(cube)
         return ViewFrame(
             index=int(i),
             radar_time_ns=int(seq.radar_time_ns[i]),
@@ -185,9 +235,9 @@ class ViewSource:
             point_state=point_state,
             point_rgb=point_rgb,
             state=state,
-            rd_db=rd_magnitude_db(np.asarray(seq.cube(i)), scene.rx),
-            range_azimuth=None,
-            power_bev=None,
+            rd_db=rd_magnitude_db(cube, scene.rx),
+            range_azimuth=power,
+            power_bev=power_bev,
             predictions=tuple(np.asarray(s.probs[i], np.float32) for s in self._stores),
         )
 
@@ -219,6 +269,7 @@ def open_view_source(
     preds: Sequence[str | Path] = (),
     rx: int | None = None,
     point_colours: str = "state",
+    beamform: bool = True,
     storage_options: dict[str, Any] | None = None,
 ) -> ViewSource:
     """Check a view request against the dataset and open what it reads.
@@ -226,7 +277,9 @@ def open_view_source(
     ``dataset`` is a path, a URL (read through fsspec with ``storage_options``) or an
     opened :class:`~rdbev_data.store.Dataset`.  Labels at ``res`` are shown when the
     sequence has them (``ViewScene.labels`` says whether); each of ``preds`` must be a
-    predictions store of this dataset at ``res`` holding the sequence.
+    predictions store of this dataset at ``res`` holding the sequence.  With
+    ``beamform`` the range-azimuth maps are computed, unless the rig's rx geometry
+    cannot be beamformed (``ViewSource.notes`` says why they are left out).
     """
     if point_colours not in POINT_COLOURS:
         raise ViewError(f"point colours {point_colours!r} is not one of {POINT_COLOURS}")
@@ -253,8 +306,19 @@ def open_view_source(
         _open_store(str(p), name, ds, seq, key, grid, storage_options)
         for p, name in zip(preds, names, strict=True)
     ]
+    notes = []
     if point_colours == "state" and label_key is None:
         point_colours = "height"
+        notes.append(
+            f"no labels at {key} m in {seq.id!r}: label grid left out, points coloured by "
+            f"height (build them with `rdbev labels DATASET --res {key}`)"
+        )
+    beamformer, azimuth = None, None
+    if beamform:
+        try:
+            beamformer, azimuth = _Beamformer.for_rig(rig.radar, grid)
+        except ConfigError as exc:
+            notes.append(f"range-azimuth maps left out: {exc}")
     scene = ViewScene(
         dataset=ds.location,
         dataset_id=str(ds.dataset_id),
@@ -268,10 +332,10 @@ def open_view_source(
         prediction_methods=tuple(s.method for s in stores),
         rx=rx,
         point_colours=point_colours,
-        azimuth_deg=None,
+        azimuth_deg=None if azimuth is None else np.degrees(azimuth),
         toolkit_version=__version__,
     )
-    return ViewSource(scene, seq, label_key, stores)
+    return ViewSource(scene, seq, label_key, stores, beamformer, notes)
 
 
 def _label_grid(seq: Any, label_key: str | None, res: float) -> GridSpec:

@@ -11,9 +11,10 @@ Entities (static ones logged once, the others once per frame):
   :data:`rdbev_data.viz.STATE_COLOURS`.
 - ``world/lidar/predictions/<name>``: each store's probabilities, a one-channel float32
   grid map (viridis) just above the labels.
-- ``world/lidar/radar_power``: the beamformed power on the BEV grid (magma), when shown.
+- ``world/lidar/radar_power``: the beamformed power sampled onto the BEV grid (magma).
 - ``radar/rd``: RD magnitude, a tensor (chirp, range, doppler) of float16 dB.
-- ``radar/range_azimuth``: beamformed power, a tensor (range, azimuth), when shown.
+- ``radar/range_azimuth``: beamformed power in [0, 1], a tensor (range, azimuth); the
+  azimuths (degrees, positive left) are in the ``rdbev`` property ``azimuth_deg``.
 - ``frame/offset_ms``: the pairing offset (radar minus LiDAR time) as a scalar.
 - ``log``: one text line per frame (sequence, split, index, times, offset).
 
@@ -87,6 +88,9 @@ class RerunSink:
                 first_frame=scene.frames[0],
                 last_frame=scene.frames[-1],
                 chirp_labels=list(scene.rig.radar.chirp_labels),
+                range_gate_m=scene.rig.radar.range_gate_m,
+                doppler_bin_mps=scene.rig.radar.doppler_bin_mps,
+                azimuth_deg=None if scene.azimuth_deg is None else scene.azimuth_deg.tolist(),
                 toolkit_version=scene.toolkit_version,
             ),
         )

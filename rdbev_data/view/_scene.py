@@ -31,8 +31,9 @@ class ViewScene:
     resolution); ``labels`` whether the sequence has labels there; ``prediction_names`` one unique
     name per predictions store, in the order given (topic and entity names);
     ``prediction_methods`` their table names (:func:`rdbev_data.eval.method_name`).
-    ``rx`` is the rx of the RD maps, None for the mean over rx; ``azimuth_deg`` the
-    beamformer's angles (K,), None without range-azimuth maps.
+    ``rx`` is the rx of the RD maps, None for the mean over rx; ``azimuth_deg`` float64
+    (K,) the beamformer's angles in degrees (positive left), None without range-azimuth
+    maps.
     """
 
     dataset: str

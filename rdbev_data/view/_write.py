@@ -111,6 +111,7 @@ def write_view(
     preds: Sequence[str | Path] = (),
     rx: int | None = None,
     point_colours: str = "state",
+    beamform: bool = True,
     storage_options: dict[str, Any] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> ViewReport:
@@ -127,13 +128,23 @@ def write_view(
         preds=preds,
         rx=rx,
         point_colours=point_colours,
+        beamform=beamform,
         storage_options=storage_options,
     )
     scene = source.scene
     if not path.parent.is_dir():
         raise ViewError(f"-o {output}: the folder {path.parent} does not exist")
     temp = path.with_name(f".{path.name}.tmp-{uuid.uuid4().hex[:8]}{suffix}")
-    sink = SINKS[suffix](temp, scene)
+    try:
+        # the writers' own errors on an unwritable folder do not name the output
+        temp.touch()
+    except OSError as exc:
+        raise ViewError(f"-o {output}: cannot write in {path.parent} ({exc.strerror})") from None
+    try:
+        sink = SINKS[suffix](temp, scene)
+    except BaseException:
+        temp.unlink(missing_ok=True)
+        raise
     try:
         for done, frame in enumerate(source, start=1):
             sink.write(frame)
@@ -146,14 +157,6 @@ def write_view(
         temp.unlink(missing_ok=True)
         raise
     os.replace(temp, path)
-    notes = []
-    if not scene.labels:
-        notes.append(
-            f"no labels at {res} m in {scene.sequence_id!r}: label grid left out, points "
-            "coloured by height (build them with `rdbev labels`)"
-        )
-    if point_colours == "state" and scene.point_colours != "state":
-        notes.append("points coloured by height: there are no labels to colour them by")
     return ViewReport(
         path=str(path),
         format="rerun" if suffix == ".rrd" else "foxglove-mcap",
@@ -169,7 +172,7 @@ def write_view(
         point_colours=scene.point_colours,
         messages=messages,
         size_bytes=path.stat().st_size,
-        notes=tuple(notes),
+        notes=source.notes,
     )
 
 

@@ -36,7 +36,7 @@ def read_rrd(path: Path) -> dict[str, RerunRows]:
             rows.frame += batch.column("frame").to_pylist()
             rows.time_ns += [int(t) for t in batch.column("time").cast("int64").to_pylist()]
         for name in batch.schema.names:
-            if ":" in name:
+            if name not in ("rerun.controls.RowId", "frame", "time"):
                 rows.columns[name] += batch.column(name).to_pylist()
     for rows in entities.values():
         if rows.frame:

@@ -10,6 +10,7 @@ import pytest
 from conftest import GRID, RIG
 from recordings import grid_field, read_mcap
 
+from rdbev_data import beamform as bf
 from rdbev_data.eval import open_predictions
 from rdbev_data.store import open_dataset
 from rdbev_data.view import OUTSIDE_GRID, rd_magnitude_db, write_view
@@ -26,11 +27,20 @@ SCHEMAS = {
     "/predictions/model": "foxglove.Grid",
     "/radar/rd/A": "foxglove.RawImage",
     "/radar/rd/B": "foxglove.RawImage",
+    "/radar/range_azimuth": "foxglove.RawImage",
+    "/radar/power_bev": "foxglove.Grid",
     "/frame": "rdbev.Frame",
     "/log": "foxglove.Log",
 }
 LIDAR_TIMED = {"/lidar/points", "/labels", "/frame", "/log"}
-RADAR_TIMED = {"/radar/rd/A", "/radar/rd/B", "/predictions/energy", "/predictions/model"}
+RADAR_TIMED = {
+    "/radar/rd/A",
+    "/radar/rd/B",
+    "/radar/range_azimuth",
+    "/radar/power_bev",
+    "/predictions/energy",
+    "/predictions/model",
+}
 
 
 @pytest.fixture(scope="module")
@@ -145,3 +155,28 @@ def test_rig_transform_and_hfov(recording: tuple[Path, object]) -> None:
     assert (points[0].x, points[0].y) == pytest.approx((1.5, 0.4))
     far = np.hypot(points[1].x - 1.5, points[1].y - 0.4)
     assert far == pytest.approx(RIG.radar.max_range_m, rel=1e-5)
+
+
+def test_beamformed_power(view_dataset: Path, recording: tuple[Path, object]) -> None:
+    messages, _, metadata = read_mcap(recording[0])
+    seq = open_dataset(view_dataset).sequence("seq-a")
+    radar = RIG.radar
+    azimuth = bf.azimuth_grid(radar)
+    power = bf.range_azimuth_power(seq.cube(2), bf.steering_vectors(radar, azimuth), [0, 1])
+    expected = bf.normalise_power(power, bf.leakage_gates(radar))
+    bev = bf.sample_bev(expected, bf.bev_sampler(GRID, radar, azimuth, radar.n_range))
+    grid = [m.message for m in messages if m.topic == "/radar/power_bev"][1]  # frame 2
+    np.testing.assert_array_equal(grid_field(grid, "power").T, bev)
+    image = [m.message for m in messages if m.topic == "/radar/range_azimuth"][1]
+    assert (image.width, image.height) == (azimuth.size, radar.n_range)
+    azimuths = [float(a) for a in metadata["rdbev"]["azimuth_deg"].split(",")]
+    np.testing.assert_allclose(azimuths, np.degrees(azimuth), atol=1e-4)
+
+
+def test_times_before_1970_are_refused(view_dataset: Path, tmp_path: Path) -> None:
+    from rdbev_data.view import FoxgloveSink, ViewError, open_view_source
+
+    sink = FoxgloveSink(tmp_path / "a.mcap", open_view_source(view_dataset, "seq-b").scene)
+    with pytest.raises(ViewError, match="before 1970; MCAP times are unsigned"):
+        sink._stamp(-5)
+    sink.close()

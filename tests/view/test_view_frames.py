@@ -120,3 +120,20 @@ def test_store_names_are_unique(view_dataset: Path, view_preds: tuple[Path, Path
     source = open_view_source(view_dataset, "seq-a", res=2.0, preds=[view_preds[0], view_preds[0]])
     assert source.scene.prediction_names == ("energy", "energy-2")
     assert source.scene.prediction_methods == ("Range-energy projection",) * 2
+
+
+def test_a_rig_that_cannot_be_beamformed_leaves_the_maps_out(view_dataset: Path) -> None:
+    from dataclasses import replace
+
+    from rdbev_data.store import open_dataset
+
+    ds = open_dataset(view_dataset)
+    ds.__dict__["rig"] = replace(ds.rig, radar=replace(ds.rig.radar, rx_positions_m=(0.0,) * 3))
+    source = open_view_source(ds, "seq-a", res=2.0)
+    assert source.scene.azimuth_deg is None
+    assert any("range-azimuth maps left out" in n and "rx_positions_m" in n for n in source.notes)
+    frame = source.read(0)
+    assert frame.range_azimuth is None and frame.power_bev is None
+    assert (
+        open_view_source(view_dataset, "seq-a", res=2.0, beamform=False).scene.azimuth_deg is None
+    )

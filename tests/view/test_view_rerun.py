@@ -10,6 +10,7 @@ import pytest
 from conftest import GRID, RIG
 from recordings import grid_map_array, read_rrd, tensor_array
 
+from rdbev_data import beamform as bf
 from rdbev_data.store import open_dataset
 from rdbev_data.view import rd_magnitude_db, write_view
 from rdbev_data.viz import STATE_COLOURS
@@ -24,6 +25,8 @@ PER_FRAME = {
     "/radar/rd": "radar",
     "/world/lidar/predictions/energy": "radar",
     "/world/lidar/predictions/model": "radar",
+    "/radar/range_azimuth": "radar",
+    "/world/lidar/radar_power": "radar",
 }
 STATIC = {"/world", "/world/lidar", "/world/lidar/radar", "/world/lidar/hfov"}
 
@@ -142,3 +145,27 @@ def test_rx_selection_and_sequence_without_labels(view_dataset: Path, tmp_path: 
     values, _ = tensor_array(entities["/radar/rd"], 2)
     np.testing.assert_allclose(values, rd_magnitude_db(seq.cube(2), rx=1), atol=0.05)
     assert entities["/radar/rd"].frame == [0, 1, 2]
+
+
+def test_range_azimuth_maps_are_the_beamformers(
+    view_dataset: Path, recording: tuple[Path, object]
+) -> None:
+    entities = read_rrd(recording[0])
+    seq = open_dataset(view_dataset).sequence("seq-a")
+    radar = RIG.radar
+    azimuth = bf.azimuth_grid(radar)
+    power = bf.range_azimuth_power(seq.cube(4), bf.steering_vectors(radar, azimuth), [0, 1])
+    expected = bf.normalise_power(power, bf.leakage_gates(radar))
+    values, names = tensor_array(entities["/radar/range_azimuth"], 2)  # frame 4
+    assert names == ["range", "azimuth"] and values.shape == (radar.n_range, azimuth.size)
+    np.testing.assert_array_equal(values, expected)
+    bev = bf.sample_bev(expected, bf.bev_sampler(GRID, radar, azimuth, radar.n_range))
+    image = grid_map_array(entities["/world/lidar/radar_power"], 2)
+    got = np.empty_like(bev)
+    for r in range(image.shape[0]):
+        for c in range(image.shape[1]):
+            got[_cell_of_pixel(r, c, image.shape[0])] = image[r, c]
+    np.testing.assert_array_equal(got, bev)
+    props = entities["/__properties/rdbev"].columns
+    np.testing.assert_allclose(props["azimuth_deg"][0], np.degrees(azimuth))
+    assert props["chirp_labels"][0] == ["A", "B"]

@@ -42,12 +42,17 @@ pytest.importorskip("foxglove")
         ("out.png", "must end in .rrd or .mcap"),
         ("s3://bucket/x.rrd", "written to a local path"),
         ("missing/x.mcap", "does not exist"),
+        ("folder.rrd", "is a folder"),
+        ("/proc/x.rrd", "cannot write in /proc"),
     ],
 )
 def test_bad_outputs(
     view_dataset: Path, tmp_path: Path, output: str, match: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(tmp_path)
+    (tmp_path / "folder.rrd").mkdir()
+    if output.startswith("/proc") and not Path("/proc").is_dir():
+        pytest.skip("no /proc here")
     with pytest.raises(ViewError, match=match):
         write_view(view_dataset, "seq-a", output, res=2.0)
 
@@ -217,6 +222,14 @@ def test_spawn_opens_the_rerun_viewer(
     assert started == [[sys.executable, "-m", "rerun_cli", str(out)]] == [viewer_command(out)]
 
 
+def test_spawn_without_the_viewer_is_one_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib.util
+
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(ViewError, match="--spawn needs the Rerun viewer"):
+        viewer_command("a.rrd")
+
+
 @pytest.mark.timeout(60)
 def test_a_remote_dataset_reads_like_a_local_one(
     view_dataset: Path, view_preds: tuple[Path, Path], tmp_path: Path
@@ -281,6 +294,7 @@ def test_missing_extra_is_one_error(
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_the_rest_of_the_toolkit_imports_neither_viewer_library() -> None:
     code = (
         "import sys, importlib, rdbev_cli.main as m\n"
