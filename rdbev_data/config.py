@@ -38,6 +38,7 @@ __all__ = [
     "rig_from_dict",
     "rig_to_dict",
     "rig_to_toml",
+    "with_radar",
 ]
 
 SPEED_OF_LIGHT_MPS = 299_792_458.0
@@ -52,6 +53,11 @@ _TX_POSITIONS_M = tuple(round(i * 8 * _LAMBDA_M / 2, 9) for i in range(6))
 @dataclass(frozen=True)
 class RadarConfig:
     """The radar of the rig: model, mounting in the LiDAR frame, waveform and stream.
+
+    ``time_offset_ms`` is how much later the radar's stamps are than the LiDAR's for the
+    same instant (link latency, a clock without sync); ingest subtracts it from every
+    radar time before pairing, so the dataset's radar times are on the LiDAR's clock.
+    ``rdbev calibrate`` estimates it.
 
     ``rx_gain`` and ``rx_phase_deg`` (one value per rx, or both empty for none) are the
     measured complex response ``rx_gain[n] * exp(j rx_phase_deg[n])`` of each receive
@@ -85,6 +91,12 @@ class RadarConfig:
     topics: tuple[str, ...] = ()
     payload_field: str = "payload"
     time_source: str = "receive"
+    time_offset_ms: float = 0.0
+
+    @property
+    def time_offset_ns(self) -> int:
+        """``time_offset_ms`` in integer nanoseconds."""
+        return int(round(self.time_offset_ms * 1e6))
 
     @property
     def n_chirps(self) -> int:
@@ -150,6 +162,12 @@ class RadarConfig:
             "radar.time_source",
             self.time_source,
             "'receive' or 'header'",
+        )
+        _check(
+            math.isfinite(self.time_offset_ms) and abs(self.time_offset_ms) <= 10_000.0,
+            "radar.time_offset_ms",
+            self.time_offset_ms,
+            "a number of milliseconds within +-10000",
         )
 
 
@@ -446,6 +464,16 @@ def rig_to_dict(rig: RigConfig) -> dict[str, Any]:
         obj = getattr(rig, section)
         out[section] = {k: plain(v) for k, v in dataclasses.asdict(obj).items() if v is not None}
     return out
+
+
+def with_radar(rig: RigConfig, **changes: Any) -> RigConfig:
+    """``rig`` with the given ``[radar]`` fields replaced (checked as in a rig file):
+    ``with_radar(rig, time_offset_ms=60.0)``."""
+    known = {f.name for f in dataclasses.fields(RadarConfig)}
+    unknown = sorted(set(changes) - known)
+    if unknown:
+        raise ConfigError(f"unknown radar field(s) {', '.join(map(repr, unknown))}")
+    return dataclasses.replace(rig, radar=dataclasses.replace(rig.radar, **changes))
 
 
 def rig_to_toml(rig: RigConfig) -> str:

@@ -44,7 +44,7 @@ import numpy as np
 from .errors import ConfigError, RdbevError
 from .records import PairResult
 
-__all__ = ["SyncError", "TimeGap", "gap_report", "pair_frames"]
+__all__ = ["SyncError", "TimeGap", "gap_report", "on_lidar_clock", "pair_frames"]
 
 ANCHORS = ("lidar", "radar")
 # Vectorised rounds continue while each one pairs at least this fraction of the frames
@@ -55,6 +55,16 @@ _INT64_MAX = np.iinfo(np.int64).max
 
 class SyncError(RdbevError, ValueError):
     """Timestamps given to pairing or gap analysis are not usable (shape, dtype)."""
+
+
+def on_lidar_clock(radar_time_ns: np.ndarray, time_offset_ns: int) -> np.ndarray:
+    """Radar frame times (int64 ns) on the LiDAR's clock: ``time_offset_ns`` (how much
+    later the radar's stamps are than the LiDAR's for the same instant, the rig's
+    ``radar.time_offset_ms``) taken off every one."""
+    times = _parse_times(radar_time_ns, "radar_time_ns")
+    if isinstance(time_offset_ns, bool) or not isinstance(time_offset_ns, int | np.integer):
+        raise ConfigError(f"time_offset_ns = {time_offset_ns!r} must be an integer (nanoseconds)")
+    return times - np.int64(time_offset_ns)
 
 
 def pair_frames(

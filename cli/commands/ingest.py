@@ -8,7 +8,7 @@ import click
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from rdbev_data.config import SplitConfig, SyncConfig, load_rig
+from rdbev_data.config import SplitConfig, SyncConfig, load_rig, with_radar
 from rdbev_data.ingest import IngestOptions, IngestReport, ingest
 
 from .._common import echo_json, executor_options, reports_errors
@@ -71,6 +71,13 @@ def _print_report(report: IngestReport) -> None:
 )
 @click.option("--anchor", type=click.Choice(["lidar", "radar"]), default="lidar", show_default=True)
 @click.option(
+    "--radar-time-offset-ms",
+    type=float,
+    help="How much later the radar's stamps are than the LiDAR's (subtracted before "
+    "pairing; default: the rig's radar.time_offset_ms, 0 without one). "
+    "`rdbev calibrate` estimates it.",
+)
+@click.option(
     "--time-source",
     type=click.Choice(["receive", "header"]),
     default="receive",
@@ -112,6 +119,7 @@ def command(
     lidar_topic: str | None,
     max_offset_ms: float | None,
     anchor: str,
+    radar_time_offset_ms: float | None,
     time_source: str,
     gap_s: float,
     val_fraction: float,
@@ -131,8 +139,11 @@ def command(
 
     Example: rdbev ingest sim/seq_0000.mcap sim/seq_0001.mcap --rig sim/rig.toml -o drive.zarr
     """
+    rig_config = load_rig(rig)
+    if radar_time_offset_ms is not None:
+        rig_config = with_radar(rig_config, time_offset_ms=radar_time_offset_ms)
     options = IngestOptions(
-        rig=load_rig(rig),
+        rig=rig_config,
         sync=SyncConfig(max_offset_ms=max_offset_ms, anchor=anchor, time_source=time_source),
         split=SplitConfig(val_fraction=val_fraction, seed=seed, gap_s=gap_s, split_file=split_file),
         radar_topics=radar_topic,

@@ -259,7 +259,7 @@ def ingest_recording(
     complete are skipped."""
     from ..sources import open_recording
     from ..split import cut_sequences
-    from ..sync import gap_report
+    from ..sync import gap_report, on_lidar_clock
 
     rec = open_recording([path])
     selection = select_streams(
@@ -272,6 +272,8 @@ def ingest_recording(
         keep_incomplete=options.keep_incomplete,
         payload_field=options.rig.radar.payload_field,
     )
+    offset_ns = options.rig.radar.time_offset_ns  # radar times go on the LiDAR's clock
+    scan.radar_time_ns = on_lidar_clock(scan.radar_time_ns, offset_ns)
     if scan.radar_time_ns.size == 0:
         raise SourceError(
             f"{where}: no {'complete ' if not options.keep_incomplete else ''}radar cube "
@@ -328,7 +330,7 @@ def ingest_recording(
                     extra = {"complete": radar.complete, "missing_fraction": radar.missing_fraction}
                 seq.append(
                     cube=radar.cube,
-                    radar_time_ns=radar_time(radar, options.sync.time_source),
+                    radar_time_ns=radar_time(radar, options.sync.time_source) - offset_ns,
                     sensor_time=radar.sensor_time,
                     frame_counter=radar.frame_counter,
                     points=points,
