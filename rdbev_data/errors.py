@@ -20,7 +20,6 @@ __all__ = [
     "SimError",
     "SourceError",
     "UnsupportedFormatError",
-    "ValidationError",
     "WorkerError",
 ]
 
@@ -51,14 +50,6 @@ class DatasetError(RdbevError):
 
 class DatasetNotFoundError(DatasetError, FileNotFoundError):
     """No dataset at the given location."""
-
-
-class ValidationError(DatasetError):
-    """A dataset failed validation; ``problems`` lists every finding."""
-
-    def __init__(self, message: str, problems: list[str] | None = None) -> None:
-        super().__init__(message)
-        self.problems = list(problems or [])
 
 
 class LabelError(RdbevError):

@@ -15,7 +15,7 @@ for ``ethernet_msgs/msg/Packet`` messages.  Types: :func:`get_typestore`,
 
 from ._base import LogNotFoundError, LogReader, LogWriteError, TruncatedLogError
 from ._cdr import encode_packet_cdr, encode_packets_cdr, parse_packet_messages
-from ._kinds import kind_of_msgtype, sms_header_ok
+from ._kinds import kind_of_msgtype
 from ._mcap import McapLogReader
 from ._msgdefs import MSG_DEFINITIONS
 from ._pcap import PcapReader
@@ -59,5 +59,4 @@ __all__ = [
     "open_recording",
     "parse_packet_messages",
     "register_definition",
-    "sms_header_ok",
 ]

@@ -212,12 +212,6 @@ class DatasetWriter:
             finished = True
         return finished
 
-    def existing_sources(self) -> list[dict[str, Any]]:
-        """Source records (path, format, size_bytes, sha256) of what was ingested before."""
-        attrs = read_node_attrs(self.path) or {}
-        record = attrs.get(ROOT_KEY) or {}
-        return list(record.get("sources") or [])
-
     def existing_splits(self) -> dict[str, str]:
         """Split of every complete sequence that already has one (appending keeps them)."""
         out = {}

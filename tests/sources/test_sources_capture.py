@@ -24,8 +24,8 @@ from rdbev_data.sources import (
     PcapReader,
     TruncatedLogError,
     open_log,
-    sms_header_ok,
 )
+from rdbev_data.sources._kinds import kind_of_udp
 from rdbev_data.sources._pcap import walk_pcap_records
 from rdbev_data.sources._udp import SKIP_REASONS, udp_payloads
 
@@ -213,13 +213,13 @@ def test_unknown_stream_name(tmp_path: Path) -> None:
         list(reader.datagram_batches(["udp:55555"], 0))
 
 
-def test_minimal_sms_check() -> None:
+def test_udp_stream_kind_from_content() -> None:
     good = sms_datagram(40, 3)
-    assert sms_header_ok(good)
-    assert not sms_header_ok(good[:1] + b"\x02" + good[2:])  # header CRC no longer matches
-    assert not sms_header_ok(b"\x7f" + good[1:])
-    assert not sms_header_ok(good[:2] + b"\x05" + good[3:])  # header length below 12
-    assert not sms_header_ok(good[:10])
+    assert kind_of_udp([good, sms_datagram(41, 4)]) == StreamKind.RADAR_DATAGRAMS
+    bad_crc = good[:1] + b"\x02" + good[2:]  # header CRC no longer matches
+    for bad in (bad_crc, b"\x7f" + good[1:], good[:2] + b"\x05" + good[3:], good[:10]):
+        assert kind_of_udp([good, bad]) == StreamKind.OTHER
+    assert kind_of_udp([]) == StreamKind.OTHER
 
 
 # -- pcapng ----------------------------------------------------------------------------
