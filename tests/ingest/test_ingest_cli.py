@@ -7,10 +7,11 @@ import json
 from click.testing import CliRunner
 from ingest_logs import write_log, write_rig
 from rdbev_cli.main import cli
+from real_data import UMRR_CAPTURE, real_file
 
 
-def test_inspect_real_umrr_capture(shared_data) -> None:
-    capture = shared_data / "umrr_pcap" / "Radar_data_recording.pcapng"
+def test_inspect_real_umrr_capture() -> None:
+    capture = real_file(UMRR_CAPTURE)
     result = CliRunner().invoke(cli, ["inspect", str(capture), "--json"])
     assert result.exit_code == 0, result.output
     (source,) = json.loads(result.output)["sources"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from ingest_logs import small_rig, write_log
+from real_data import UMRR_CAPTURE, real_file
 
 from rdbev_data.config import SplitConfig
 from rdbev_data.errors import SourceError
@@ -142,8 +143,8 @@ def test_named_stream_must_exist(tmp_path) -> None:
         ingest([log.path], tmp_path / "ds.zarr", opts)
 
 
-def test_target_list_capture_has_no_cubes(tmp_path, shared_data) -> None:
-    capture = shared_data / "umrr_pcap" / "Radar_data_recording.pcapng"
+def test_target_list_capture_has_no_cubes(tmp_path) -> None:
+    capture = real_file(UMRR_CAPTURE)
     with pytest.raises(SourceError, match="no LiDAR stream"):
         ingest([capture], tmp_path / "ds.zarr", IngestOptions(rig=small_rig()))
 

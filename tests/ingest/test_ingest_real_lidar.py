@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from ingest_logs import SMALL_SHAPE, small_rig
+from real_data import VLS128_BAG, real_file
 
 from rdbev_data.ingest import IngestOptions, ingest
 from rdbev_data.lidar import decode_velodyne_scan
@@ -14,8 +15,8 @@ from rdbev_data.sources import LogWriter, open_log
 from rdbev_data.store import open_dataset, validate_dataset
 
 
-def test_radar_cube_messages_with_real_velodyne_scans(tmp_path, shared_data) -> None:
-    bag = open_log(shared_data / "vls128_nebula" / "1614315746471294674_0.db3")
+def test_radar_cube_messages_with_real_velodyne_scans(tmp_path) -> None:
+    bag = open_log(real_file(VLS128_BAG))
     scans = list(bag.messages(["/velodyne_packets"]))
     assert len(scans) == 4
     rng = np.random.default_rng(0)
@@ -51,9 +52,9 @@ def test_radar_cube_messages_with_real_velodyne_scans(tmp_path, shared_data) -> 
     assert [len(seq.points(k)) > 200_000 for k in range(4)] == [False, True, True, True]
 
 
-def test_lidar_only_bag_is_refused_clearly(tmp_path, shared_data) -> None:
+def test_lidar_only_bag_is_refused_clearly(tmp_path) -> None:
     from rdbev_data.errors import SourceError
 
-    bag = shared_data / "vls128_nebula" / "1614315746471294674_0.db3"
+    bag = real_file(VLS128_BAG)
     with pytest.raises(SourceError, match="no radar stream found"):
         ingest([bag], tmp_path / "ds.zarr", IngestOptions(rig=small_rig()))

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from real_data import VLS128_BAG, real_file
 
 from rdbev_data.config import GridSpec, LabelConfig, RadarConfig, RigConfig, SplitConfig, SyncConfig
 from rdbev_data.labels import (
@@ -20,9 +21,6 @@ from rdbev_data.labels import (
     scan_points,
 )
 from rdbev_data.store import DatasetWriter
-
-SHARED_DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
-VLS128_BAG = SHARED_DATA / "vls128_nebula" / "1614315746471294674_0.db3"
 
 
 def kernel_scan(
@@ -96,7 +94,7 @@ def _vls128_scans() -> tuple[np.ndarray, ...]:
         from rdbev_data.lidar import decode_velodyne_scan
     except ImportError:  # pragma: no cover - the lidar package is part of the tree
         decode_velodyne_scan = None
-    with sqlite3.connect(f"file:{VLS128_BAG}?mode=ro", uri=True) as con:
+    with sqlite3.connect(f"file:{real_file(VLS128_BAG)}?mode=ro", uri=True) as con:
         rows = con.execute("SELECT timestamp, data FROM messages ORDER BY timestamp").fetchall()
     if decode_velodyne_scan is not None:
         return tuple(decode_velodyne_scan(bytes(data), int(t)).points for t, data in rows)
@@ -132,10 +130,7 @@ def _decode_directly(cdr: bytes) -> np.ndarray:  # pragma: no cover - fallback o
 
 def vls128_scans() -> tuple[np.ndarray, ...]:
     """The 4 real VLS-128 scans (float32 (N, 4)), or skip when the recording is absent."""
-    if not VLS128_BAG.is_file():
-        pytest.skip(
-            f"real VLS-128 recording not found at {VLS128_BAG} (see ../shared/data/README.md)"
-        )
+    real_file(VLS128_BAG)
     try:
         import velodyne_decoder  # noqa: F401
     except ImportError:

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import sqlite3
 import struct
-from pathlib import Path
 
 import numpy as np
 import pytest
+from real_data import VLS128_BAG, VLS128_REFERENCE_PCD, real_file
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.msg import get_types_from_msg
 
@@ -24,8 +24,6 @@ from rdbev_data.lidar import (
     read_velodyne_packets,
 )
 
-BAG = Path("vls128_nebula") / "1614315746471294674_0.db3"
-REFERENCE_PCD = Path("vls128_nebula") / "1585897255376374245.pcd"
 SCAN2_LOG_NS = 1_585_897_255_376_374_245
 PACKETS_PER_SCAN = [383, 603, 603, 604]
 # velodyne-decoder 3.x, default Config (model detected, bundled VLS-128 calibration,
@@ -49,18 +47,16 @@ def _typestore():
 
 
 @pytest.fixture(scope="module")
-def scans(shared_data: Path) -> list[tuple[int, bytes]]:
-    path = shared_data / BAG
-    if not path.is_file():
-        pytest.skip(f"{path} not found (see ../shared/data/README.md)")
+def scans() -> list[tuple[int, bytes]]:
+    path = real_file(VLS128_BAG)
     with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as con:
         rows = con.execute("SELECT timestamp, data FROM messages ORDER BY timestamp").fetchall()
     return [(int(t), bytes(d)) for t, d in rows]
 
 
 @pytest.fixture(scope="module")
-def reference_points(shared_data: Path) -> np.ndarray:
-    raw = (shared_data / REFERENCE_PCD).read_bytes()
+def reference_points() -> np.ndarray:
+    raw = real_file(VLS128_REFERENCE_PCD).read_bytes()
     end = raw.index(b"DATA binary\n") + len(b"DATA binary\n")
     header = dict(
         line.split(" ", 1)

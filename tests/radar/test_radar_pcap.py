@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from real_data import UMRR_CAPTURE, real_file
 
 from rdbev_data.radar import (
     CubeAssembler,
@@ -14,15 +15,6 @@ from rdbev_data.radar import (
     make_datagram_batch,
     parse_sms_header,
     scan_headers,
-)
-
-CAPTURE = (
-    Path(__file__).resolve().parents[2]
-    / ".."
-    / "shared"
-    / "data"
-    / "umrr_pcap"
-    / "Radar_data_recording.pcapng"
 )
 
 
@@ -49,9 +41,7 @@ def udp_payloads(path: Path) -> tuple[list[bytes], list[int], list[int]]:
 
 @pytest.fixture(scope="module")
 def capture():
-    if not CAPTURE.is_file():
-        pytest.skip(f"real UMRR capture not found at {CAPTURE} (see ../shared/data/README.md)")
-    return udp_payloads(CAPTURE)
+    return udp_payloads(real_file(UMRR_CAPTURE))
 
 
 def test_capture_counts(capture):

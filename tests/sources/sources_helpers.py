@@ -8,9 +8,6 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
-from pathlib import Path
-
-DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 
 
 def ipv4_checksum(header: bytes) -> int:

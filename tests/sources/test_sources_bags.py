@@ -6,7 +6,8 @@ import shutil
 from pathlib import Path
 
 import pytest
-from sources_helpers import DATA, sms_datagram
+from real_data import UMRR_CAPTURE, VLS128_BAG, real_file
+from sources_helpers import sms_datagram
 
 from rdbev_data.errors import SourceError
 from rdbev_data.records import StreamKind
@@ -19,8 +20,6 @@ from rdbev_data.sources import (
 )
 
 PACKET = "ethernet_msgs/msg/Packet"
-NEBULA = DATA / "vls128_nebula"
-UMRR = DATA / "umrr_pcap" / "Radar_data_recording.pcapng"
 
 
 def _write(path: Path, fmt: str, n: int = 200, **kw) -> list[tuple[int, bytes]]:
@@ -109,10 +108,10 @@ def test_not_a_bag_folder_and_bad_db3(tmp_path: Path) -> None:
 # -- real recordings ---------------------------------------------------------------------
 
 
-@pytest.mark.skipif(not NEBULA.is_dir(), reason=f"real VLS-128 bag not found at {NEBULA}")
-@pytest.mark.parametrize("target", ["1614315746471294674_0.db3", "."])
-def test_real_vls128_bag(target: str) -> None:
-    reader = open_log(NEBULA / target)
+@pytest.mark.parametrize("folder", [False, True])
+def test_real_vls128_bag(folder: bool) -> None:
+    bag = real_file(VLS128_BAG)
+    reader = open_log(bag.parent if folder else bag)
     assert reader.format == "rosbag2"
     (s,) = reader.streams()
     assert (s.name, s.msgtype, s.kind, s.count) == (
@@ -131,9 +130,8 @@ def test_real_vls128_bag(target: str) -> None:
     )  # model byte: VLS-128
 
 
-@pytest.mark.skipif(not UMRR.is_file(), reason=f"real UMRR capture not found at {UMRR}")
 def test_real_umrr_capture() -> None:
-    reader = open_log(UMRR)
+    reader = open_log(real_file(UMRR_CAPTURE))
     assert reader.format == "pcap"  # classic pcap despite the name
     streams = {s.name: s for s in reader.streams()}
     assert set(streams) == {"udp:55555", "udp:5353"}  # the extra datagram is mDNS
