@@ -18,11 +18,16 @@ def _print_human(report: dict) -> None:
                 f"{s['rate_hz']:>8.2f} Hz  -> {s['decoder']}"
             )
         for p in src["sms"]:
+            bad = {k: v for k, v in p["bad_by_reason"].items() if v}
+            frames = (
+                f"; cube frames {p['frames_complete']} complete / {p['frames_incomplete']} incomplete"
+                if p["holds_cube"]
+                else ""
+            )
             click.echo(
                 f"  SMS udp:{p['udp_port']}: {p['datagrams']} datagrams, "
-                f"{p['bad_datagrams']} bad {p['bad_by_reason'] or ''}, {p['crc_errors']} CRC errors, "
-                f"app protocols {p['app_protocols']}, port ids {p['port_ids']}, "
-                f"cube frames {p['frames_complete']} complete / {p['frames_incomplete']} incomplete"
+                f"{p['bad_datagrams']} bad{f' {bad}' if bad else ''}, "
+                f"{p['crc_errors']} CRC errors; {p['carries']}{frames}"
             )
         for key in ("skipped", "truncated_at"):
             if key in src:

@@ -6,8 +6,31 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ._bulk import BAD_REASONS
+from ._headers import PORT_ID_CUBE, PORT_ID_FOOTER, PORT_ID_TARGET_LIST, AppProtocol
 
-__all__ = ["AssemblyStats", "FRAME_REASONS", "PortStats"]
+__all__ = ["APP_PROTOCOL_NAMES", "AssemblyStats", "FRAME_REASONS", "PORT_NAMES", "PortStats"]
+
+# What the application protocol byte of the transport header says, as the vendor's
+# communication library names its protocol types (docs/RADAR_WIRE_FORMAT.md, sources);
+# rdbev decodes 5 (cubes) and reads the port header of 8.
+APP_PROTOCOL_NAMES: dict[int, str] = {
+    AppProtocol.DEBUG: "debug stream",
+    AppProtocol.LOG: "log messages",
+    7: "alive",
+    AppProtocol.PORT_DATA: "port data",
+    9: "interview",
+    10: "download",
+    11: "time sync",
+    12: "data stream",
+    13: "instruction",
+}
+# What a port id names, as far as public documents name it (the same sources).
+PORT_NAMES: dict[int, str] = {
+    PORT_ID_CUBE: "radar cube",  # start of a cube frame (debug stream)
+    46: "instructions",  # requests to and responses from the sensor
+    PORT_ID_FOOTER: "cube bin properties",  # end of a cube frame (debug stream)
+    PORT_ID_TARGET_LIST: "target list",
+}
 
 # Why a frame is incomplete, in the order they are checked (a frame gets the first).
 FRAME_REASONS: tuple[str, ...] = (
@@ -29,7 +52,8 @@ class PortStats:
 
     ``bad_by_reason`` counts bad datagrams by :data:`~._bulk.BAD_REASONS`;
     ``app_protocols`` and ``port_ids`` count good datagrams by application protocol and
-    by the port id of their port header (app 8 datagrams, app 5 start and footer).
+    by the port id of their port header (app 8 datagrams, app 5 start and footer);
+    :attr:`holds_cube` says whether any is part of a cube stream (app 5).
     ``frames_incomplete`` = sum of ``incomplete_by_reason``; of those, ``frames_dropped``
     (by reason) were not returned and ``frames_kept_incomplete`` were (keep_incomplete).
     ``duplicate_datagrams`` repeated a message counter inside an open frame;
@@ -66,8 +90,15 @@ class PortStats:
     def crc_errors(self) -> int:
         return self.bad_by_reason["crc"]
 
+    @property
+    def holds_cube(self) -> bool:
+        """Whether the port carried debug-stream datagrams, the only ones with cubes."""
+        return self.app_protocols.get(AppProtocol.DEBUG, 0) > 0
+
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: every key a string, every value an int or a dict of ints."""
+        """JSON-ready: every key a string; values are ints, dicts of ints, the names of
+        the application protocols and port ids seen (``"unknown"`` for one no public
+        document names) and ``holds_cube``."""
         return {
             "datagrams": self.datagrams,
             "valid_datagrams": self.valid_datagrams,
@@ -77,6 +108,11 @@ class PortStats:
             "crc_errors": self.crc_errors,
             "app_protocols": {str(k): v for k, v in sorted(self.app_protocols.items())},
             "port_ids": {str(k): v for k, v in sorted(self.port_ids.items())},
+            "app_protocol_names": {
+                str(k): APP_PROTOCOL_NAMES.get(k, "unknown") for k in sorted(self.app_protocols)
+            },
+            "port_names": {str(k): PORT_NAMES.get(k, "unknown") for k in sorted(self.port_ids)},
+            "holds_cube": self.holds_cube,
             "segmented_datagrams": self.segmented_datagrams,
             "duplicate_datagrams": self.duplicate_datagrams,
             "late_datagrams": self.late_datagrams,
