@@ -6,7 +6,7 @@ import sys
 
 import click
 
-from rdbev_data.store import parse_storage_options, validate_dataset
+from rdbev_data.store import dataset_warnings, parse_storage_options, validate_dataset
 
 from .._common import echo_json, reports_errors, storage_options_option
 
@@ -17,19 +17,23 @@ from .._common import echo_json, reports_errors, storage_options_option
 @click.argument("dataset")
 @click.option("--no-data", is_flag=True, help="Skip reading every chunk (no checksum check; fast).")
 @click.option(
-    "--json", "as_json", is_flag=True, help='Print {"valid": ..., "problems": [...]} as JSON.'
+    "--json",
+    "as_json",
+    is_flag=True,
+    help='Print {"valid": ..., "problems": [...], "warnings": [...]} as JSON.',
 )
 @storage_options_option
 @reports_errors
 def command(dataset: str, no_data: bool, as_json: bool, storage_options: tuple[str, ...]) -> None:
     """Check the dataset DATASET (a path or URL): records against the JSON Schemas,
     array shapes, dtypes and offsets, the index against the arrays, and every
-    chunk's crc32c checksum."""
-    problems = validate_dataset(
-        dataset, parse_storage_options(storage_options), check_data=not no_data
-    )
+    chunk's crc32c checksum.  Warnings (temporary files of killed writers) are
+    printed too but leave the dataset valid."""
+    options = parse_storage_options(storage_options)
+    problems = validate_dataset(dataset, options, check_data=not no_data)
+    warnings = dataset_warnings(dataset, options)
     if as_json:
-        echo_json({"valid": not problems, "problems": problems})
+        echo_json({"valid": not problems, "problems": problems, "warnings": warnings})
     elif problems:
         click.echo(f"invalid: {dataset}: {len(problems)} problem(s)")
         for problem in problems:
@@ -37,4 +41,7 @@ def command(dataset: str, no_data: bool, as_json: bool, storage_options: tuple[s
     else:
         checked = "records, shapes, index" + ("" if no_data else " and every checksum")
         click.echo(f"valid: {dataset} ({checked})")
+    if not as_json:
+        for warning in warnings:
+            click.echo(f"  warning: {warning}")
     sys.exit(1 if problems else 0)

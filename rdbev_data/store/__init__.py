@@ -9,7 +9,7 @@ doppler, 2), ``radar/time_ns``, ``radar/sensor_time``, ``radar/frame_counter``,
 every chunk carries a crc32c checksum.
 
 Write with :class:`DatasetWriter` (streaming, resumable) and :func:`write_labels`;
-read with :func:`open_dataset` (local path or URL); check with :func:`validate_dataset`.
+read with :func:`open_dataset` (local path or URL); check with :func:`validate_dataset` (and :func:`dataset_warnings`).
 """
 
 from ._card import dataset_card, dataset_summary, summary_text
@@ -20,7 +20,7 @@ from ._layout import FORMAT_NAME, FORMAT_VERSION, LIMITS, Limits, parse_label_ke
 from ._reader import Dataset, SequenceInfo, SequenceReader, open_dataset
 from ._remote import parse_storage_options
 from ._schemas import load_schema
-from ._validate import validate_dataset
+from ._validate import dataset_warnings, validate_dataset
 from ._writer import DatasetWriter, SequenceWriter
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
     "consolidate",
     "dataset_card",
     "dataset_summary",
+    "dataset_warnings",
     "load_schema",
     "open_dataset",
     "parse_label_key",

@@ -9,9 +9,11 @@ import ctypes
 import errno
 import json
 import os
+import re
 import shutil
 import socket
 import sys
+import time
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -31,11 +33,13 @@ __all__ = [
     "held_by_other_writer",
     "mark_owner",
     "move_in",
+    "find_partials",
     "names_path",
     "publish",
     "read_node_attrs",
     "remove_leftovers",
     "remove_dead_pid_leftovers",
+    "remove_stale_partials",
     "remove_tree",
     "write_json",
 ]
@@ -48,6 +52,16 @@ STAGED_MARK = ".rdbev-staged"
 
 _AT_FDCWD = -100
 _RENAME_EXCHANGE = 2
+
+# Files are written under a temporary name ending in ".partial" and renamed into place:
+# zarr-python's LocalStore names them "<stem>.<32 hex digits>.partial", write_json
+# "<name>.<pid>.partial".  A killed writer leaves them behind; readers ignore them.
+PARTIAL_SUFFIX = ".partial"
+_PID_PARTIAL = re.compile(r"\.([0-9]+)\.partial$")
+# A .partial file untouched for this long is not being written (zarr writes one file in
+# one call: a shard of 16 reference cubes is 26 MB).  zarr's names carry no pid, so age
+# is what tells a dead writer's file from one being written right now.
+STALE_PARTIAL_S = 600.0
 
 
 def mark_owner(folder: Path) -> None:
@@ -139,6 +153,61 @@ def remove_dead_pid_leftovers(
         else:
             entry.unlink(missing_ok=True)
         removed.append(entry.name)
+    return removed
+
+
+def find_partials(root: Path) -> tuple[list[Path], bool]:
+    """The ``*.partial`` files (temporary files of interrupted writes) anywhere in the
+    dataset folder ``root`` outside temporary nodes (``.tmp-*``, ``.old-*``: those go
+    with their node), sorted; and whether a live writer on this host holds a temporary
+    node or file anywhere in ``root``."""
+    found: list[Path] = []
+    live = False
+    for dirpath, dirnames, filenames in os.walk(root):
+        here = Path(dirpath)
+        for name in [d for d in dirnames if d.startswith((TEMP_PREFIX, OLD_PREFIX))]:
+            dirnames.remove(name)
+            live = live or _alive(_owner(here / name)) or _pid_alive(name)
+        for name in filenames:
+            if name.startswith(TEMP_PREFIX):
+                live = live or _pid_alive(name)
+            elif name.endswith(PARTIAL_SUFFIX):
+                found.append(here / name)
+    return sorted(found), live
+
+
+def _pid_alive(name: str) -> bool:
+    """Whether ``name`` ends in ``-<pid>`` of a process running on this host."""
+    head, _, pid = name.rpartition("-")
+    return bool(head) and pid.isdigit() and _alive({"host": socket.gethostname(), "pid": int(pid)})
+
+
+def remove_stale_partials(root: Path, *, now: float | None = None) -> list[str]:
+    """Remove the ``*.partial`` files of dead writers in the dataset folder ``root``;
+    returns their paths relative to ``root``.
+
+    Only when no live writer on this host holds a temporary node or file in the dataset
+    (nothing is being written), and only files whose writer is gone: ``write_json``'s
+    (named by pid) when that process no longer runs, zarr's (no pid in the name) when
+    untouched for :data:`STALE_PARTIAL_S` seconds, so that a write in progress on
+    another host keeps its file."""
+    found, live = find_partials(root)
+    if live:
+        return []
+    now = time.time() if now is None else now
+    removed: list[str] = []
+    for path in found:
+        match = _PID_PARTIAL.search(path.name)
+        try:
+            if match and not _alive({"host": socket.gethostname(), "pid": int(match[1])}):
+                stale = True
+            else:
+                stale = now - path.stat().st_mtime > STALE_PARTIAL_S
+            if stale:
+                path.unlink()
+                removed.append(path.relative_to(root).as_posix())
+        except FileNotFoundError:
+            continue  # renamed into place or removed meanwhile
     return removed
 
 

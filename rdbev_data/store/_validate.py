@@ -7,6 +7,9 @@ frame counts across a sequence's arrays; LiDAR offsets; label shapes against the
 grid; the index against the arrays (rows, frame numbering, times, counters, points);
 leftover temporary nodes; stale consolidated metadata (local datasets); and, reading
 every chunk, the crc32c checksums (problems name the array and frame or chunk).
+
+``dataset_warnings`` reports what leaves a dataset valid but wants a clean-up: the
+``*.partial`` files that killed writers leave (local datasets).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from zarr.storage import LocalStore
 from ..config import GridSpec
 from ..errors import DatasetError, LabelError
 from ._checked import attrs_of
+from ._fsops import PARTIAL_SUFFIX, find_partials
 from ._index import index_problems, read_index
 from ._layout import (
     FORMAT_NAME,
@@ -48,9 +52,10 @@ from ._records import ROOT_KEY
 from ._remote import StoreHandle, TempHidingStore
 from ._schemas import schema_problems
 
-__all__ = ["validate_dataset"]
+__all__ = ["dataset_warnings", "validate_dataset"]
 
 _MAX_CORRUPT_REPORTED = 10
+_MAX_PATHS_REPORTED = 10
 _MAX_READ_BYTES = 1 << 30  # one shard read by the checksum check (real ones: a few MB)
 
 
@@ -105,6 +110,40 @@ def validate_dataset(
     if not handle.is_remote:
         problems += _check_consolidated(Path(handle.location))
     return problems
+
+
+def dataset_warnings(
+    location: str | Path, storage_options: dict[str, Any] | None = None
+) -> list[str]:
+    """Findings that leave the dataset valid (readers are not affected) but call for a
+    clean-up; ``[]`` when there are none.
+
+    Local datasets: the ``*.partial`` temporary files that killed writers leave (zarr
+    writes every file under such a name and renames it), with their count and paths.
+    URLs are not listed (no warnings).
+    """
+    handle = StoreHandle(location, storage_options)
+    if handle.is_remote:
+        return []
+    root = Path(handle.location)
+    found, live = find_partials(root)
+    if not found:
+        return []
+    names = [p.relative_to(root).as_posix() for p in found]
+    shown = ", ".join(names[:_MAX_PATHS_REPORTED])
+    more = len(names) - _MAX_PATHS_REPORTED
+    listing = shown + (f" and {more} more" if more > 0 else "")
+    todo = (
+        "an rdbev process is writing the dataset now, so some may still be in use: "
+        "check again when it has finished"
+        if live
+        else "readers ignore them; the next rdbev ingest into the dataset removes them, "
+        "or delete them yourself while no rdbev process writes to it"
+    )
+    return [
+        f"{len(names)} temporary file(s) of interrupted writes (*{PARTIAL_SUFFIX}): "
+        f"{listing}; {todo}"
+    ]
 
 
 def _listed_sequences(record: dict[str, Any], problems: list[str]) -> dict[str, dict[str, Any]]:

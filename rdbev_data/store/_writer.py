@@ -49,6 +49,7 @@ from ._fsops import (
     read_node_attrs,
     remove_dead_pid_leftovers,
     remove_leftovers,
+    remove_stale_partials,
     remove_tree,
     write_json,
 )
@@ -113,7 +114,8 @@ class DatasetWriter:
 
     The writer holds no open files, and can be copied to forked worker processes; each
     process may write different sequences at the same time.  ``removed_leftovers``
-    lists the temporary nodes of dead writers removed when it was opened.  Opening it
+    lists the temporary nodes and ``.partial`` files of dead writers removed when it
+    was opened.  Opening it
     first finishes the commit of a replace run that stopped half-way.
     """
 
@@ -164,6 +166,7 @@ class DatasetWriter:
             remove_leftovers(self.path / SEQUENCES)
             + remove_leftovers(self.path, match=f"{_STAGING}-")
             + remove_dead_pid_leftovers(self.path, INDEX_FILE)
+            + remove_stale_partials(self.path)
         )
 
     def _existing_record(self, overwrite: bool) -> dict[str, Any] | None:

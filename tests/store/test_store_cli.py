@@ -77,7 +77,7 @@ def test_validate_ok_and_problems(dataset_copy: Callable[[], Path]) -> None:
     code, out = run("validate", str(path))
     assert code == 0 and out.startswith(f"valid: {path}")
     code, out = run("validate", str(path), "--json")
-    assert code == 0 and json.loads(out) == {"valid": True, "problems": []}
+    assert code == 0 and json.loads(out) == {"valid": True, "problems": [], "warnings": []}
     flip_byte_in_chunk(path / "sequences/drive-0000/radar/cube/c/0/0/0/0/0/0", 2, 16)
     code, out = run("validate", str(path))
     assert code == 1
