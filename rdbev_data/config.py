@@ -198,7 +198,7 @@ class LidarConfig:
 
 @dataclass(frozen=True)
 class LabelConfig:
-    """How labels are built (see ARCHITECTURE.md, "Label semantics").
+    """How labels are built (see ``docs/FORMAT.md``, "Label semantics").
 
     ``ground`` is ``"height"`` (points with z below ``ground_z_m`` in the LiDAR frame are
     ground, the paper's method) or ``"plane"`` (RANSAC plane fit, points within

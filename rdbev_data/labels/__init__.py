@@ -1,4 +1,4 @@
-"""Visibility-aware BEV labels (ARCHITECTURE.md, "Label semantics"; paper, section
+"""Visibility-aware BEV labels (``docs/FORMAT.md``, "Label semantics"; paper, section
 "Visibility-Aware Supervision").
 
 Per frame: ground removal (:func:`ground_model`: height threshold, or a RANSAC plane),

@@ -10,7 +10,7 @@
 - :func:`decode_radar_cube_msg` / :func:`encode_radar_cube_msg`: already-assembled
   ``edgefirst_msgs/msg/RadarCube`` messages.
 
-The wire format is described in ``design/sms-cube-stream.md``.
+The wire format is described in ``docs/RADAR_WIRE_FORMAT.md``.
 """
 
 from ._assemble import MAX_CUBE_BYTES, CubeAssembler, scan_headers

@@ -1,6 +1,6 @@
 """The fixed headers of the SMS cube stream, one datagram at a time.
 
-Layers (see ``design/sms-cube-stream.md``): the SMS transport header (every datagram,
+Layers (see ``docs/RADAR_WIRE_FORMAT.md``): the SMS transport header (every datagram,
 big-endian, header CRC), the debug header (application protocol 5, big-endian), the
 generic port header (big-endian; its endianness byte governs the body after it), the
 40-byte cube header and the footer's bin properties (both in body byte order).

@@ -1,4 +1,4 @@
-"""The rdbev dataset store: dataset format 1.0 (ARCHITECTURE.md, "Dataset format 1.0").
+"""The rdbev dataset store: dataset format 1.0 (``docs/FORMAT.md``).
 
 A dataset is a Zarr v3 folder ``NAME.zarr/``: the root record in
 ``attributes["rdbev"]``, ``index.parquet`` (one row per frame), and one group per

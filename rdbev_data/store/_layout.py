@@ -1,4 +1,4 @@
-"""Names, shapes and codecs of dataset format 1.0 (ARCHITECTURE.md, "Dataset format 1.0").
+"""Names, shapes and codecs of dataset format 1.0 (``docs/FORMAT.md``).
 
 Everything that fixes where a thing lives in a dataset, or how it is encoded, is defined
 here once; the writer, reader and validator import it.

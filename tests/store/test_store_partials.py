@@ -125,3 +125,8 @@ def test_partial_files_stay_while_a_writer_is_live(
     mark_owner(path / where)  # a live writer (this process) holds a temporary node
     assert reopen(path, small_rig).removed_leftovers == []
     assert stale.exists() and (path / where).exists()
+
+
+def test_format_doc_states_the_age_of_a_stale_file() -> None:
+    text = (Path(__file__).resolve().parents[2] / "docs" / "FORMAT.md").read_text("utf-8")
+    assert f"untouched for {STALE_PARTIAL_S / 60:g} minutes" in text
