@@ -134,16 +134,19 @@ def actual_exceptions() -> set[tuple[str, str, str]]:
 
 
 def test_every_unit_is_in_the_table() -> None:
-    units = {_unit_of(p) for p in _sources()}
-    assert set(documented_graph()) == units, HINT
+    units, listed = {_unit_of(p) for p in _sources()}, set(documented_graph())
+    assert units - listed == set(), f"units not in the table; {HINT}"
+    assert listed - units == set(), f"units in the table that are gone; {HINT}"
 
 
 def test_import_graph_matches_the_table() -> None:
     documented, actual = documented_graph(), actual_graph()
     extra = {u: sorted(actual[u] - documented.get(u, set())) for u in actual}
     unused = {u: sorted(documented[u] - actual.get(u, set())) for u in documented}
-    assert not any(extra.values()), f"imports the table does not allow: {extra}; {HINT}"
-    assert not any(unused.values()), f"allowed imports no longer made: {unused}; {HINT}"
+    extra = {u: v for u, v in extra.items() if v}
+    unused = {u: v for u, v in unused.items() if v}
+    assert not extra, f"imports the table does not allow: {extra}; {HINT}"
+    assert not unused, f"allowed imports no longer made: {unused}; {HINT}"
 
 
 def test_exceptions_to_the_import_rule_are_listed() -> None:
