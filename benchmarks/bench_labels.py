@@ -1,6 +1,7 @@
 """Label generation speed per LiDAR frame, as ratios to baselines measured in the same run.
 
-One real VLS-128 scan (../shared/data, about 209,000 points), grid 0.35 m (172 x 218),
+One real VLS-128 scan (from ``$RDBEV_TEST_DATA``, see the README's Development section;
+about 209,000 points), grid 0.35 m (172 x 218),
 default label config (height ground, 0.05 deg bins), reference rig (64 deg HFOV):
 
 1. memory floor: ``points.sum()``, reading the scan's bytes once;
@@ -43,9 +44,12 @@ from rdbev_data.labels import (  # noqa: E402
 from rdbev_data.lidar import decode_velodyne_scan  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-BAG = REPO.parent / "shared" / "data" / "vls128_nebula" / "1614315746471294674_0.db3"
 sys.path.insert(0, str(REPO / "tests" / "labels"))
+sys.path.insert(0, str(REPO / "tests"))
+from real_data import VLS128_BAG, missing_reason, real_data_dir  # noqa: E402
 from reference import ref_label_frame  # noqa: E402
+
+BAG = real_data_dir() / VLS128_BAG
 
 
 def best_s(fn, number: int, repeat: int = 7) -> float:
@@ -56,9 +60,7 @@ def best_s(fn, number: int, repeat: int = 7) -> float:
 
 def real_scan() -> np.ndarray:
     if not BAG.is_file():
-        raise SystemExit(
-            f"real VLS-128 recording not found at {BAG} (see ../shared/data/README.md)"
-        )
+        raise SystemExit(missing_reason(BAG))
     with sqlite3.connect(f"file:{BAG}?mode=ro", uri=True) as con:
         rows = con.execute("SELECT timestamp, data FROM messages ORDER BY timestamp").fetchall()
     t, data = rows[1]  # the first scan is partial; the second is a full revolution

@@ -4,7 +4,8 @@
    ``numpy.frombuffer(...).copy()`` of the same message bytes (the cost of touching the
    data once), and vs the same cloud in a layout that needs per-field copies (float64
    x, y, z, uint16 intensity).
-2. decode_velodyne_scan on the real VLS-128 bag (../shared/data), per full scan, vs
+2. decode_velodyne_scan on the real VLS-128 bag (from ``$RDBEV_TEST_DATA``, see the
+   README's Development section), per full scan, vs
    velodyne-decoder alone on packets already in memory (the part we do not own).
 3. pair_frames on 100k LiDAR (10 Hz) and 180k radar (18 Hz) jittered timestamps vs a
    bare searchsorted nearest-neighbour lookup (which may use a radar frame twice).
@@ -15,6 +16,7 @@ Run: ``python benchmarks/bench_lidar.py`` (about 10 s on one core).
 from __future__ import annotations
 
 import sqlite3
+import sys
 import timeit
 from pathlib import Path
 
@@ -27,13 +29,11 @@ from rdbev_data.lidar._velodyne import read_velodyne_packets
 from rdbev_data.sync import pair_frames
 
 N_POINTS = 200_000
-BAG = (
-    Path(__file__).resolve().parents[1].parent
-    / "shared"
-    / "data"
-    / "vls128_nebula"
-    / "1614315746471294674_0.db3"
-)
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+from real_data import VLS128_BAG, real_data_dir  # noqa: E402
+
+BAG = real_data_dir() / VLS128_BAG
 
 
 def best_s(fn, number: int, repeat: int = 5) -> float:

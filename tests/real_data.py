@@ -1,7 +1,7 @@
 """Where the tests find the real recordings (published by others, not in the repository).
 
-The folder is ``$RDBEV_TEST_DATA`` when that is set, else ``../shared/data`` beside the
-repository.  It holds ``umrr_pcap/Radar_data_recording.pcapng`` and
+The folder is ``$RDBEV_TEST_DATA`` when that is set, else ``shared/data`` in the folder
+that holds the repository.  It holds ``umrr_pcap/Radar_data_recording.pcapng`` and
 ``vls128_nebula/`` (the README's Development section says where each file comes from).
 Tests that need a file skip, saying so, when it is absent.
 """
