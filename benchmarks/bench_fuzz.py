@@ -1,6 +1,6 @@
 """Fuzzing at scale: every hardening target for 100,000 generated inputs (default).
 
-The targets are those of ``tests/hardening`` (``hardening_fuzz_targets``): SMS transport
+The targets are those of the hardening tests (``tests/support/fuzz_targets.py``): SMS transport
 and cube assembly, PointCloud2, edgefirst RadarCube, Velodyne packets (in a child
 process: velodyne-decoder is C++ and a crash there must not end the run), pcap, pcapng,
 MCAP and ROS 1 bag files, rig dicts and rig TOML text.  Each input is a valid seed
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -31,9 +32,9 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "tests" / "hardening"))
+sys.path.insert(0, str(REPO / "tests"))  # the fuzz targets are the tests' (tests/support)
 
-import hardening_fuzz_targets as ft  # noqa: E402
+import support.fuzz_targets as ft  # noqa: E402
 
 _CHILD_CHUNK = 5000  # velodyne inputs per child process
 
@@ -49,7 +50,8 @@ def _run_child(target: str, inputs: int, seed: int) -> dict:
         proc = subprocess.run(
             [
                 sys.executable,
-                str(REPO / "tests" / "hardening" / "hardening_fuzz_targets.py"),
+                "-m",
+                "support.fuzz_targets",
                 target,
                 "--inputs",
                 str(n),
@@ -58,6 +60,7 @@ def _run_child(target: str, inputs: int, seed: int) -> dict:
             ],
             capture_output=True,
             text=True,
+            env={**os.environ, "PYTHONPATH": str(REPO / "tests")},
         )
         if proc.returncode != 0:
             key = f"child exit {proc.returncode} (seed {seed * 100_003 + chunk})"

@@ -11,6 +11,7 @@ ingest / read and ingest / write, all measured in this process.
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -19,52 +20,32 @@ import numpy as np
 
 from rdbev_data.config import SplitConfig, SyncConfig, default_rig
 from rdbev_data.ingest import IngestOptions, ingest
-from rdbev_data.lidar import encode_pointcloud2
-from rdbev_data.radar import encode_frame_datagrams
-from rdbev_data.records import CubeFrame
-from rdbev_data.sources import LogWriter, encode_packet_cdr
 from rdbev_data.store import DatasetWriter
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import support.logs as logs  # noqa: E402 (the tests' log builder, tests/support/logs.py)
 
 T0 = 1_700_000_000_000_000_000
 
 
 def write_log(path: Path, seconds: float) -> tuple[int, list[np.ndarray], list[np.ndarray]]:
+    """A reference-size MCAP log (uncompressed chunks) through the tests' log builder."""
     rng = np.random.default_rng(0)
     rig = default_rig()
     n_radar, n_lidar = int(seconds * 18), int(seconds * 10)
     cubes = [rng.normal(0, 200, size=rig.radar.cube_shape).astype(np.int16) for _ in range(n_radar)]
     points = [rng.normal(0, 20, size=(200_000, 4)).astype(np.float32) for _ in range(n_lidar)]
-    events = []
-    counter = n_dgrams = 0
-    for i, cube in enumerate(cubes):
-        t = T0 + int(i * 1e9 / 18) + 3_000_000
-        frame = CubeFrame(cube=cube, frame_counter=i, sensor_time=i << 32, time_ns=t)
-        dgrams = encode_frame_datagrams(frame, message_counter=counter)
-        counter = (counter + len(dgrams)) % 65536
-        n_dgrams += len(dgrams)
-        events += [
-            (t + j * 2000, "r", encode_packet_cdr(d, t + j * 2000)) for j, d in enumerate(dgrams)
-        ]
-    for i, pts in enumerate(points):
-        t = T0 + i * 100_000_000
-        n = len(pts)
-        cdr = encode_pointcloud2(
-            pts[:, 0],
-            pts[:, 1],
-            pts[:, 2],
-            pts[:, 3],
-            np.zeros(n, np.uint16),
-            np.zeros(n, np.float32),
-            t,
-        )
-        events.append((t, "l", cdr))
+    frames = logs.radar_messages(
+        cubes, [T0 + int(i * 1e9 / 18) + 3_000_000 for i in range(n_radar)]
+    )
+    events = [(t, "radar", d) for frame in frames for t, d in frame]
+    events += [
+        (T0 + i * 100_000_000, "lidar", logs.lidar_message(T0 + i * 100_000_000, pts))
+        for i, pts in enumerate(points)
+    ]
     events.sort(key=lambda e: e[0])
-    with LogWriter(path, "mcap", compression="none") as w:
-        w.add_stream("/radar/packets", "ethernet_msgs/msg/Packet")
-        w.add_stream("/lidar/points", "sensor_msgs/msg/PointCloud2")
-        for t, kind, data in events:
-            w.write("/radar/packets" if kind == "r" else "/lidar/points", t, data)
-    return n_dgrams, cubes, points
+    logs.write_messages(path, "mcap", events, compression="none")
+    return sum(len(f) for f in frames), cubes, points
 
 
 def main() -> None:

@@ -46,8 +46,8 @@ from rdbev_data.lidar import decode_velodyne_scan  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "labels"))
 sys.path.insert(0, str(REPO / "tests"))
-from real_data import VLS128_BAG, missing_reason, real_data_dir  # noqa: E402
 from reference import ref_label_frame  # noqa: E402
+from support.real_data import VLS128_BAG, missing_reason, real_data_dir  # noqa: E402
 
 BAG = real_data_dir() / VLS128_BAG
 

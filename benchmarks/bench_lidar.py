@@ -31,7 +31,7 @@ from rdbev_data.sync import pair_frames
 N_POINTS = 200_000
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
-from real_data import VLS128_BAG, real_data_dir  # noqa: E402
+from support.real_data import VLS128_BAG, real_data_dir  # noqa: E402
 
 BAG = real_data_dir() / VLS128_BAG
 

@@ -1,4 +1,4 @@
-"""Fixtures of the evaluator tests (helpers live in eval_fakes.py)."""
+"""Fixtures of the evaluator tests (helpers live in support/fakes.py)."""
 
 from __future__ import annotations
 

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from eval_fakes import FakeDataset, FakeSequence, make_dataset, synthetic_states
 from rdbev_cli.main import cli
 from scipy.ndimage import map_coordinates
+from support.fakes import FakeDataset, FakeSequence, make_dataset, synthetic_states
 
 from rdbev_data import beamform as bf
 from rdbev_data.config import GridSpec, RadarConfig, RigConfig, default_rig

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from eval_fakes import make_dataset
+from support.fakes import make_dataset
 
 from rdbev_data.config import GridSpec, RadarConfig
 from rdbev_data.errors import EvalError, LabelError

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from eval_fakes import FakeDataset, make_dataset
 from rdbev_cli.main import cli
+from support.fakes import FakeDataset, make_dataset
 
 from rdbev_data.config import GridSpec
 

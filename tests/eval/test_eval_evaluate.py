@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
-from eval_fakes import FakeDataset, make_dataset
 from sklearn.metrics import average_precision_score
+from support.fakes import FakeDataset, make_dataset
 
 from rdbev_data.config import GridSpec
 from rdbev_data.errors import EvalError, LabelError

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
-from eval_fakes import make_dataset
+from support.fakes import make_dataset
 
 from rdbev_data.config import GridSpec
 from rdbev_data.errors import EvalError

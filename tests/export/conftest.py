@@ -1,11 +1,11 @@
-"""Fixtures of the export tests (helpers live in export_helpers.py)."""
+"""Fixtures of the export tests (helpers live in support/export.py)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
-from export_helpers import write_dataset
+from support.export import write_dataset
 
 
 @pytest.fixture(scope="session")

@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import zarr
-from export_helpers import (
+from support.export import (
     SEQUENCES,
     children,
     dims,

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 import zarr
 from click.testing import CliRunner
-from export_helpers import children, open_copy
 from rdbev_cli.main import cli
+from support.export import children, open_copy
 
 from rdbev_data.errors import DatasetError, DatasetNotFoundError, LabelError
 from rdbev_data.export import export_dataset

@@ -16,9 +16,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import hardening_logs as hl
 import numpy as np
 import pytest
+import support.hardening as hl
 
 from rdbev_data.errors import DatasetError, RdbevError
 from rdbev_data.store import DatasetCorruptError, _fsops, open_dataset, validate_dataset

@@ -1,7 +1,7 @@
 """Fuzzing (hypothesis, bounded for CI) of every decoder that reads untrusted bytes.
 
 Only the project's own errors (:class:`~rdbev_data.errors.RdbevError`) may escape; the
-targets live in ``hardening_fuzz_targets`` (shared with ``benchmarks/bench_fuzz.py``,
+targets live in ``support.fuzz_targets`` (shared with ``benchmarks/bench_fuzz.py``,
 which runs them for 100,000 inputs each).  Below the properties: regression tests for
 each crash the fuzzers found, with the exact input.
 """
@@ -15,15 +15,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-import hardening_fuzz_targets as ft
 import pytest
+import support.fuzz_targets as ft
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support import child_env
 
 from rdbev_data.config import load_rig, rig_from_dict
 from rdbev_data.errors import ConfigError
-
-HERE = Path(__file__).resolve().parent
 
 FUZZ = settings(
     max_examples=300,
@@ -147,10 +146,11 @@ def test_rig_texts(tmp_path) -> None:
 
 def test_velodyne_in_a_child_process() -> None:
     """velodyne-decoder is C++: a crash would kill the runner, so the target runs in a
-    child (the fuzz loop of ``hardening_fuzz_targets``); it must exit cleanly and report
+    child (the fuzz loop of ``support.fuzz_targets``); it must exit cleanly and report
     no failure."""
     proc = subprocess.run(
-        [sys.executable, str(HERE / "hardening_fuzz_targets.py"), "velodyne", "--inputs", "300"],
+        [sys.executable, "-m", "support.fuzz_targets", "velodyne", "--inputs", "300"],
+        env=child_env(),
         capture_output=True,
         text=True,
         timeout=300,

@@ -7,18 +7,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
-from pathlib import Path
 
-import hardening_logs as hl
 import numpy as np
 import pytest
+import support.hardening as hl
+from support.radar import payload_of, rewrap
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "radar"))
-
-from radar_testutil import payload_of, rewrap  # noqa: E402
-
-from rdbev_data.radar import (  # noqa: E402
+from rdbev_data.radar import (
     FRAME_REASONS,
     MAX_CUBE_BYTES,
     CubeAssembler,
@@ -29,7 +24,7 @@ from rdbev_data.radar import (  # noqa: E402
     make_datagram_batch,
     parse_cube_header,
 )
-from rdbev_data.records import CubeFrame  # noqa: E402
+from rdbev_data.records import CubeFrame
 
 SHAPE = (2, 2, 6, 4)  # chirp, rx, range, doppler: 384 bytes, 5 datagrams of 120 bytes
 _CUBE_AT = 8 + 24  # debug header + port header, in the start-of-frame payload

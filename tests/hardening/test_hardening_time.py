@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import json
 
-import hardening_logs as hl
 import numpy as np
 import pytest
+import support.hardening as hl
 
 from rdbev_data.sync import pair_frames
 

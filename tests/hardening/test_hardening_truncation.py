@@ -11,12 +11,12 @@ import json
 import shutil
 from pathlib import Path
 
-import hardening_logs as hl
 import numpy as np
 import pytest
+import support.hardening as hl
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
-from sources_helpers import (
+from support.captures import (
     Unit,
     check_cut_report,
     ref_mcap_units,

@@ -14,9 +14,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import hardening_logs as hl
 import numpy as np
 import pytest
+import support.hardening as hl
 
 from rdbev_data.config import SplitConfig, SyncConfig
 from rdbev_data.errors import DatasetError, LabelError

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ingest_logs import small_rig, write_log
+from support.logs import small_rig, write_log
 
 from rdbev_data.config import SplitConfig
 from rdbev_data.errors import DatasetError, SourceError

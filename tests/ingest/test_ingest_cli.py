@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 
 from click.testing import CliRunner
-from ingest_logs import write_log, write_rig
 from rdbev_cli.main import cli
-from real_data import UMRR_CAPTURE, real_file
+from support.logs import write_log, write_rig
+from support.real_data import UMRR_CAPTURE, real_file
 
 
 def test_inspect_real_umrr_capture() -> None:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ingest_logs import small_rig, write_log
-from real_data import UMRR_CAPTURE, real_file
+from support.logs import small_rig, write_log
+from support.real_data import UMRR_CAPTURE, real_file
 
 from rdbev_data.config import SplitConfig
 from rdbev_data.errors import SourceError

@@ -6,9 +6,9 @@ import json
 
 import numpy as np
 from click.testing import CliRunner
-from ingest_logs import SMALL_SHAPE
 from rdbev_cli.main import cli
-from real_data import UMRR_CAPTURE, real_file
+from support.logs import SMALL_SHAPE
+from support.real_data import UMRR_CAPTURE, real_file
 
 from rdbev_data.ingest import inspect_logs
 from rdbev_data.radar import (

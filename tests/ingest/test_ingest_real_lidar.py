@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ingest_logs import SMALL_SHAPE, small_rig
-from real_data import VLS128_BAG, real_file
+from support.logs import SMALL_SHAPE, small_rig
+from support.real_data import VLS128_BAG, real_file
 
 from rdbev_data.ingest import IngestOptions, ingest
 from rdbev_data.lidar import decode_velodyne_scan

@@ -7,8 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from ingest_logs import small_rig, write_log
 from rdbev_cli.main import cli
+from support.logs import small_rig, write_log
 
 from rdbev_data.config import RadarConfig, rig_to_toml, with_radar
 from rdbev_data.errors import ConfigError

@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from labels_helpers import write_labels_dataset
+from support.labels import write_labels_dataset
 
 
 @pytest.fixture(scope="session")

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
-from labels_helpers import SEQUENCES, SOURCES
+from support.labels import SEQUENCES, SOURCES
 
 from rdbev_data import __version__
 from rdbev_data.config import GridSpec, LabelConfig, RigConfig, SplitConfig, SyncConfig

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from labels_helpers import random_cloud
 from reference import ref_bins, ref_hfov
+from support.labels import random_cloud
 
 from rdbev_data.config import GridSpec, LabelConfig, RadarConfig
 from rdbev_data.errors import LabelError

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from labels_helpers import kernel_label, kernel_scan, random_cloud
 from reference import (
     ref_bins,
     ref_compose,
@@ -16,6 +15,7 @@ from reference import (
     ref_ray_ends,
     ref_scan,
 )
+from support.labels import kernel_label, kernel_scan, random_cloud
 
 from rdbev_data.config import GridSpec, LabelConfig
 from rdbev_data.errors import ConfigError

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-from labels_helpers import kernel_label, kernel_scan
+from support.labels import kernel_label, kernel_scan
 
 from rdbev_data.config import GridSpec, LabelConfig, RadarConfig
 from rdbev_data.labels import FrameLabeler, bin_table, hfov_mask, march_rays, ray_ends

@@ -11,9 +11,9 @@ import struct
 
 import numpy as np
 import pytest
-from real_data import VLS128_BAG, VLS128_REFERENCE_PCD, real_file
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.msg import get_types_from_msg
+from support.real_data import VLS128_BAG, VLS128_REFERENCE_PCD, real_file
 
 from rdbev_data.errors import DecodeError
 from rdbev_data.lidar import (

@@ -13,8 +13,8 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from click.testing import CliRunner  # noqa: E402
-from model_fixtures import make_dataset  # noqa: E402
 from rdbev_cli.main import cli  # noqa: E402
+from support.model import make_dataset  # noqa: E402
 
 from rdbev_data.eval import open_predictions  # noqa: E402
 

@@ -11,7 +11,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from model_fixtures import make_dataset  # noqa: E402
+from support.model import make_dataset  # noqa: E402
 
 from rdbev_data.errors import LabelError, ModelError  # noqa: E402
 from rdbev_data.model import (  # noqa: E402

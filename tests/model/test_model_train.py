@@ -12,7 +12,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from model_fixtures import make_dataset, small_rig  # noqa: E402
+from support.model import make_dataset, small_rig  # noqa: E402
 
 from rdbev_data.config import GridSpec  # noqa: E402
 from rdbev_data.errors import LabelError, ModelError  # noqa: E402

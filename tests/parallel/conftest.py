@@ -1,4 +1,4 @@
-"""Fixtures of the executor tests: real Dask clusters (see parallel_cluster.py), torn
+"""Fixtures of the executor tests: real Dask clusters (see support/dask_cluster.py), torn
 down after the test even when it fails."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from parallel_cluster import DaskCluster, start_cluster, stop_cluster
+from support.dask_cluster import DaskCluster, start_cluster, stop_cluster
 
 
 @pytest.fixture(scope="module")

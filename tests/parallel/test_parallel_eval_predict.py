@@ -4,7 +4,6 @@ per-sequence writes of the predictions store survive retried tasks."""
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -12,21 +11,18 @@ import numpy as np
 import pytest
 import zarr
 from click.testing import CliRunner
+from rdbev_cli.main import cli
+from support.model import make_dataset
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "model"))
-
-from model_fixtures import make_dataset  # noqa: E402
-from rdbev_cli.main import cli  # noqa: E402
-
-from rdbev_data.config import GridSpec  # noqa: E402
-from rdbev_data.errors import EvalError  # noqa: E402
-from rdbev_data.eval import (  # noqa: E402
+from rdbev_data.config import GridSpec
+from rdbev_data.errors import EvalError
+from rdbev_data.eval import (
     PredictionWriter,
     open_predictions,
     run_baseline,
     write_sequence_group,
 )
-from rdbev_data.store import open_dataset  # noqa: E402
+from rdbev_data.store import open_dataset
 
 SEQUENCES = {"t1": ("train", 5), "t2": ("train", 3), "v1": ("val", 4), "v2": ("val", 3)}
 

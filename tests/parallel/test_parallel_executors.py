@@ -18,15 +18,15 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from parallel_cluster import DaskCluster
-from parallel_fakes import (
+from support.dask_cluster import DaskCluster
+from support.fake_dask import (
     client_closed,
     comm_closed,
     killed_worker,
     scheduler_lost,
     use_fake_client,
 )
-from parallel_tasks import digest, fail_on, kill_self, pid_after, write_result
+from support.tasks import digest, fail_on, kill_self, pid_after, write_result
 
 from rdbev_data.errors import ConfigError, RdbevError, WorkerError
 from rdbev_data.parallel import (

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -17,17 +16,14 @@ from typing import Any
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from rdbev_cli.main import cli
+from support.fake_dask import killed_worker, scheduler_lost, use_fake_client
+from support.logs import small_rig, write_log, write_rig
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ingest"))
-
-from ingest_logs import small_rig, write_log, write_rig  # noqa: E402
-from parallel_fakes import killed_worker, scheduler_lost, use_fake_client  # noqa: E402
-from rdbev_cli.main import cli  # noqa: E402
-
-from rdbev_data.errors import WorkerError  # noqa: E402
-from rdbev_data.ingest import IngestOptions, ingest  # noqa: E402
-from rdbev_data.labels import build_labels  # noqa: E402
-from rdbev_data.store import open_dataset, validate_dataset  # noqa: E402
+from rdbev_data.errors import WorkerError
+from rdbev_data.ingest import IngestOptions, ingest
+from rdbev_data.labels import build_labels
+from rdbev_data.store import open_dataset, validate_dataset
 
 
 def _content(path: Path) -> dict[str, Any]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from radar_testutil import assert_same_frame, batch_of, make_frame, payload_of, rewrap, stream
+from support.radar import assert_same_frame, batch_of, make_frame, payload_of, rewrap, stream
 
 from rdbev_data.radar import (
     MISSING_VALUE,

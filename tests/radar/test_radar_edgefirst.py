@@ -6,8 +6,8 @@ import itertools
 
 import numpy as np
 import pytest
-from radar_testutil import make_frame
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from support.radar import make_frame
 
 from rdbev_data.errors import DecodeError
 from rdbev_data.radar import (

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from radar_testutil import batch_of, make_frame, stream
+from support.radar import batch_of, make_frame, stream
 
 from rdbev_data.errors import SimError
 from rdbev_data.radar import FAULT_COUNTS, CubeAssembler, FaultSpec, inject_faults

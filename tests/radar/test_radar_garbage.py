@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from radar_testutil import batch_of, make_frame, payload_of, rewrap, stream
+from support.radar import batch_of, make_frame, payload_of, rewrap, stream
 
 from rdbev_data.errors import DecodeError
 from rdbev_data.radar import (

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from radar_testutil import crc16_bitwise, fill_ranges_reference, scatter_copy_reference
+from support.radar import crc16_bitwise, fill_ranges_reference, scatter_copy_reference
 
 from rdbev_data.radar import CubeHeader, crc16_batch, crc16_ccitt_false, decode_cube_bytes
 from rdbev_data.radar._crc import CRC16_TABLE

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from real_data import UMRR_CAPTURE, real_file
+from support.real_data import UMRR_CAPTURE, real_file
 
 from rdbev_data.radar import (
     CubeAssembler,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from radar_testutil import (
+from support.radar import (
     assert_same_frame,
     batch_of,
     debug_flags_of,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from radar_testutil import make_frame, stream
+from support.radar import make_frame, stream
 
 from rdbev_data.radar import CubeAssembler, decode_radar_cube_msg, encode_radar_cube_msg
 

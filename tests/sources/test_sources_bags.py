@@ -6,8 +6,8 @@ import shutil
 from pathlib import Path
 
 import pytest
-from real_data import UMRR_CAPTURE, VLS128_BAG, real_file
-from sources_helpers import sms_datagram
+from support.captures import sms_datagram
+from support.real_data import UMRR_CAPTURE, VLS128_BAG, real_file
 
 from rdbev_data.errors import SourceError
 from rdbev_data.records import StreamKind

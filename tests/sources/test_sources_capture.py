@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sources_helpers import (
+from support.captures import (
     Section,
     build_pcap,
     build_pcapng,

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.writer import CompressionType, IndexType, Writer
-from sources_helpers import check_cut_report, ref_mcap_units, sms_datagram
+from support.captures import check_cut_report, ref_mcap_units, sms_datagram
 
 from rdbev_data.errors import SourceError, UnsupportedFormatError
 from rdbev_data.records import StreamKind

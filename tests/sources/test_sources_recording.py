@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from sources_helpers import Section, build_pcap, build_pcapng, sms_datagram, udp_frame
+from support.captures import Section, build_pcap, build_pcapng, sms_datagram, udp_frame
 
 from rdbev_data.errors import SourceError, UnsupportedFormatError
 from rdbev_data.sources import (

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sources_helpers import sms_datagram
+from support.captures import sms_datagram
 
 from rdbev_data.errors import SourceError
 from rdbev_data.records import StreamKind
@@ -246,7 +246,7 @@ def test_pcap_writer_roundtrip_and_framing(tmp_path: Path) -> None:
     assert reader.skipped == {}
     raw = path.read_bytes()
     frame = raw[24 + 16 : 24 + 16 + 14 + 20 + 8 + len(datagrams[0][2])]
-    from sources_helpers import ipv4_checksum
+    from support.captures import ipv4_checksum
 
     assert ipv4_checksum(frame[14:34]) == 0  # a valid header sums to 0xFFFF
     assert int.from_bytes(frame[16:18], "big") == 20 + 8 + len(datagrams[0][2])

@@ -1,4 +1,4 @@
-"""Fixtures of the store tests (helpers live in store_helpers.py)."""
+"""Fixtures of the store tests (helpers live in support/store.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from store_helpers import small_rig_config, write_dataset
+from support.store import small_rig_config, write_dataset
 
 from rdbev_data.config import RigConfig
 

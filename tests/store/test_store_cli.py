@@ -8,7 +8,7 @@ from pathlib import Path
 
 from click.testing import CliRunner
 from rdbev_cli.main import cli
-from store_helpers import flip_byte_in_chunk
+from support.store import flip_byte_in_chunk
 
 
 def run(*args: str) -> tuple[int, str]:

@@ -15,7 +15,7 @@ import zarr
 import zstandard
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from store_helpers import flip_byte_in_chunk
+from support.store import flip_byte_in_chunk
 from zarr.codecs import BytesCodec, Crc32cCodec, GzipCodec, ShardingCodec
 from zarr.storage import LocalStore, MemoryStore
 

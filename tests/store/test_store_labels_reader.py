@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
-from store_helpers import GRID, label_attrs, label_state
+from support.store import GRID, label_attrs, label_state
 
 from rdbev_data.config import GridSpec
 from rdbev_data.errors import DatasetError, DatasetNotFoundError, LabelError

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 from rdbev_cli.main import cli
-from store_helpers import SOURCES
+from support.store import SOURCES
 
 from rdbev_data.config import RigConfig, SplitConfig, SyncConfig
 from rdbev_data.store import DatasetWriter, dataset_warnings, validate_dataset

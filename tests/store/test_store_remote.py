@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from http_servers import KINDS, Server
 from rdbev_cli.main import cli
-from store_helpers import flip_byte_in_chunk, frame
+from support.http_servers import KINDS, Server
+from support.store import flip_byte_in_chunk, frame
 
 from rdbev_data.errors import DatasetNotFoundError, EvalError
 from rdbev_data.eval import open_predictions, run_baseline

@@ -15,7 +15,7 @@ import pytest
 import zarr
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from store_helpers import CUBE_SHAPE, GRID, SEQUENCES, SOURCES, frame, label_state
+from support.store import CUBE_SHAPE, GRID, SEQUENCES, SOURCES, frame, label_state
 
 from rdbev_data import __version__
 from rdbev_data.config import RigConfig, SplitConfig, SyncConfig, rig_to_dict

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from rdbev_cli.main import cli
-from store_helpers import flip_byte_in_chunk, frame
+from support.store import flip_byte_in_chunk, frame
 
 from rdbev_data.errors import DatasetError, DatasetNotFoundError
 from rdbev_data.eval import run_baseline

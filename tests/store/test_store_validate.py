@@ -12,7 +12,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import zarr
-from store_helpers import flip_byte_in_chunk
+from support.store import flip_byte_in_chunk
 
 from rdbev_data.errors import DatasetError, DatasetNotFoundError
 from rdbev_data.store import DatasetCorruptError, consolidate, open_dataset, validate_dataset

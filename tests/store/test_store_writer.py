@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
-from store_helpers import CUBE_SHAPE, SOURCES, frame, small_rig_config
+from support import child_env
+from support.store import CUBE_SHAPE, SOURCES, frame, small_rig_config
 
 from rdbev_data.config import RadarConfig, RigConfig, SplitConfig, SyncConfig
 from rdbev_data.errors import DatasetError
@@ -231,9 +232,8 @@ def test_exception_inside_the_context_leaves_no_sequence(
 
 
 KILLED_WRITER = """
-import os, sys
-sys.path.insert(0, {helpers!r})
-from store_helpers import SOURCES, frame, small_rig_config
+import os
+from support.store import SOURCES, frame, small_rig_config
 from rdbev_data.config import SplitConfig, SyncConfig
 from rdbev_data.store import DatasetWriter
 writer = DatasetWriter({path!r}, rig=small_rig_config(), sync=SyncConfig(), split=SplitConfig(), sources=SOURCES)
@@ -251,9 +251,12 @@ def test_killed_writer_leaves_no_visible_sequence_and_a_rerun_completes(
     tmp_path: Path, small_rig: RigConfig
 ) -> None:
     path = tmp_path / "d.zarr"
-    script = KILLED_WRITER.format(helpers=str(Path(__file__).parent), path=str(path))
+    script = KILLED_WRITER.format(path=str(path))
     result = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(script)], capture_output=True, timeout=120
+        [sys.executable, "-c", textwrap.dedent(script)],
+        capture_output=True,
+        timeout=120,
+        env=child_env(),
     )
     assert result.returncode == 9, result.stderr
     leftovers = [

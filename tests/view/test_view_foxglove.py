@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import GRID, RIG
-from recordings import grid_field, read_mcap
+from support.recordings import grid_field, read_mcap
 
 from rdbev_data import beamform as bf
 from rdbev_data.eval import open_predictions

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import GRID, RIG
-from recordings import grid_map_array, read_rrd, tensor_array
+from support.recordings import grid_map_array, read_rrd, tensor_array
 
 from rdbev_data import beamform as bf
 from rdbev_data.store import open_dataset

@@ -16,7 +16,7 @@ import pytest
 from click.testing import CliRunner
 from conftest import GRID
 from rdbev_cli.main import cli
-from recordings import read_mcap, read_rrd
+from support.recordings import read_mcap, read_rrd
 
 import rdbev_data.view._write as write_module
 from rdbev_data.config import GridSpec

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from real_data import VLS128_BAG, real_file
 
 from rdbev_data.config import GridSpec, LabelConfig, RadarConfig, RigConfig, SplitConfig, SyncConfig
 from rdbev_data.labels import (
@@ -21,6 +20,7 @@ from rdbev_data.labels import (
     scan_points,
 )
 from rdbev_data.store import DatasetWriter
+from support.real_data import VLS128_BAG, real_file
 
 
 def kernel_scan(

@@ -1,7 +1,7 @@
 """Logs and CLI helpers of the hardening tests.
 
-Logs come from ``tests/ingest/ingest_logs.py`` (every container through the project's
-encoders); this module adds a pcapng variant, an uncompressed-MCAP variant (so a cut
+Logs come from :mod:`support.logs` (every container through the project's encoders);
+this module adds a pcapng variant, an uncompressed-MCAP variant (so a cut
 inside its chunk can deliver the messages before the cut), independent walkers giving
 where each record of a log ends, and :func:`invoke`, which runs a CLI command and checks
 the CLI contract (exit 0 or 1, never a traceback, an error is one line).
@@ -10,34 +10,30 @@ the CLI contract (exit 0 or 1, never a traceback, an error is one line).
 from __future__ import annotations
 
 import struct
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from click.testing import CliRunner, Result
+from rdbev_cli.main import cli
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / "ingest"))
-sys.path.insert(0, str(HERE.parent / "sources"))
-
-from ingest_logs import (  # noqa: E402,F401
+from rdbev_data.config import rig_to_toml  # noqa: F401
+from rdbev_data.sources import LogWriter, open_log
+from rdbev_data.store import open_dataset
+from support.captures import Section, build_pcapng
+from support.logs import (  # noqa: F401 (re-exported for the hardening tests)
     LIDAR_TOPIC,
     PORT,
     RADAR_TOPIC,
     SMALL_SHAPE,
     T0_NS,
     SynthLog,
+    rig_with_cube,
     small_rig,
     write_log,
     write_rig,
+    write_timed_log,
 )
-from rdbev_cli.main import cli  # noqa: E402
-from sources_helpers import Section, build_pcapng  # noqa: E402
-
-from rdbev_data.config import RigConfig, rig_to_toml  # noqa: E402,F401
-from rdbev_data.sources import LogWriter, open_log  # noqa: E402
-from rdbev_data.store import open_dataset  # noqa: E402
 
 __all__ = [
     "LIDAR_TOPIC",
@@ -210,92 +206,3 @@ def check_dataset_matches_log(out: Path, log: SynthLog) -> int:
             np.testing.assert_array_equal(seq.points(k), log.points[j])
         total += seq.n_frames
     return total
-
-
-def write_timed_log(
-    path: Path,
-    fmt: str,
-    radar_clock_ns: list[int],
-    lidar_clock_ns: list[int],
-    *,
-    seed: int = 0,
-    shape: tuple[int, int, int, int] = SMALL_SHAPE,
-    full_range: bool = False,
-) -> SynthLog:
-    """A log whose frames carry the given (possibly jumping, repeated) receive times.
-
-    Frames are written in list order (the order they arrived in), each stamped with its
-    clock value: ``fmt`` "pcap" writes radar.pcap (record times as given, in file
-    order) and lidar.mcap beside it in the folder ``path``; "mcap" writes one file.
-    Cubes have ``shape`` (chirp, rx, range, doppler); ``full_range`` draws them from all
-    of int16 (incompressible, for a dataset of a known size)."""
-    from rdbev_data.lidar import encode_pointcloud2
-    from rdbev_data.radar import encode_frame_datagrams
-    from rdbev_data.records import CubeFrame
-    from rdbev_data.sources import encode_packet_cdr
-
-    rng = np.random.default_rng(seed)
-    lo, hi = (-32768, 32768) if full_range else (-2000, 2000)
-    cubes = [rng.integers(lo, hi, size=(*shape, 2), dtype=np.int16) for _ in radar_clock_ns]
-    points = []
-    for k in range(len(lidar_clock_ns)):
-        pts = rng.uniform(-30, 30, size=(50 + k, 4)).astype(np.float32)
-        points.append(pts)
-    radar_msgs: list[list[tuple[int, bytes]]] = []
-    counter = 0
-    for i, (t, cube) in enumerate(zip(radar_clock_ns, cubes, strict=True)):
-        frame = CubeFrame(cube=cube, frame_counter=1000 + i, sensor_time=(i + 1) << 32, time_ns=t)
-        dgs = encode_frame_datagrams(frame, message_counter=counter)
-        counter = (counter + len(dgs)) % 65536
-        radar_msgs.append([(t + 2000 * j, d) for j, d in enumerate(dgs)])
-    lidar_msgs = []
-    for t, pts in zip(lidar_clock_ns, points, strict=True):
-        n = pts.shape[0]
-        cdr = encode_pointcloud2(
-            pts[:, 0],
-            pts[:, 1],
-            pts[:, 2],
-            pts[:, 3],
-            np.zeros(n, np.uint16),
-            np.zeros(n, np.float32),
-            t,
-        )
-        lidar_msgs.append((t, cdr))
-    if fmt == "pcap":
-        path.mkdir(parents=True, exist_ok=True)
-        with LogWriter(path / "radar.pcap", "pcap") as pw:
-            for frame_msgs in radar_msgs:
-                for t, d in frame_msgs:
-                    pw.write_datagram(t, PORT, d)
-        with LogWriter(path / "lidar.mcap", "mcap") as mw:
-            mw.add_stream(LIDAR_TOPIC, "sensor_msgs/msg/PointCloud2")
-            for t, cdr in lidar_msgs:
-                mw.write(LIDAR_TOPIC, t, cdr)
-    else:
-        with LogWriter(path, fmt) as w:
-            w.add_stream(RADAR_TOPIC, "ethernet_msgs/msg/Packet")
-            w.add_stream(LIDAR_TOPIC, "sensor_msgs/msg/PointCloud2")
-            for frame_msgs in radar_msgs:
-                for t, d in frame_msgs:
-                    w.write(RADAR_TOPIC, t, encode_packet_cdr(d, t, receiver_port=PORT))
-            for t, cdr in lidar_msgs:
-                w.write(LIDAR_TOPIC, t, cdr)
-    return SynthLog(path, cubes, list(radar_clock_ns), list(lidar_clock_ns), points, {})
-
-
-def rig_with_cube(shape: tuple[int, int, int, int]) -> RigConfig:
-    """The small test rig with radar cubes of ``shape`` (chirp, rx, range, doppler)."""
-    import dataclasses
-
-    rig = small_rig()
-    n_chirp, n_rx, n_range, n_doppler = shape
-    radar = dataclasses.replace(
-        rig.radar,
-        chirp_labels=tuple("ABCDEFGH"[:n_chirp]),
-        chirp_tx=tuple((0,) for _ in range(n_chirp)),
-        n_rx=n_rx,
-        rx_positions_m=tuple(0.002 * i for i in range(n_rx)),
-        n_range=n_range,
-        n_doppler=n_doppler,
-    )
-    return dataclasses.replace(rig, radar=radar)

@@ -24,7 +24,7 @@ __all__ = [
 ]
 
 ENV_VAR = "RDBEV_TEST_DATA"
-_DEFAULT = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+_DEFAULT = Path(__file__).resolve().parents[3] / "shared" / "data"  # beside the repository
 
 UMRR_CAPTURE = "umrr_pcap/Radar_data_recording.pcapng"
 VLS128_BAG = "vls128_nebula/1614315746471294674_0.db3"

@@ -13,7 +13,7 @@ a segfault) is a bug.
 Run one target by itself (the velodyne target runs this way, in a child process, since
 velodyne-decoder is C++ and a crash there would kill the test runner)::
 
-    python tests/hardening/hardening_fuzz_targets.py velodyne --inputs 300 --seed 0
+    PYTHONPATH=tests python -m support.fuzz_targets velodyne --inputs 300 --seed 0
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import contextlib
 import json
 import os
 import struct
-import sys
 import tempfile
 import traceback
 import warnings
@@ -34,24 +33,20 @@ from typing import Any
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / "sources"))
-
-from sources_helpers import Section, build_pcapng, udp_frame  # noqa: E402
-
-from rdbev_data.config import default_rig, load_rig, rig_from_dict, rig_to_dict, rig_to_toml  # noqa: E402
-from rdbev_data.errors import RdbevError  # noqa: E402
-from rdbev_data.lidar import decode_pointcloud2, decode_velodyne_scan, encode_pointcloud2  # noqa: E402
-from rdbev_data.lidar._cdr import CdrWriter  # noqa: E402
-from rdbev_data.radar import (  # noqa: E402
+from rdbev_data.config import default_rig, load_rig, rig_from_dict, rig_to_dict, rig_to_toml
+from rdbev_data.errors import RdbevError
+from rdbev_data.lidar import decode_pointcloud2, decode_velodyne_scan, encode_pointcloud2
+from rdbev_data.lidar._cdr import CdrWriter
+from rdbev_data.radar import (
     CubeAssembler,
     decode_radar_cube_msg,
     encode_frame_datagrams,
     encode_radar_cube_msg,
     make_datagram_batch,
 )
-from rdbev_data.records import BinProperties, CubeFrame, StreamKind  # noqa: E402
-from rdbev_data.sources import LogWriter, encode_packet_cdr, open_log  # noqa: E402
+from rdbev_data.records import BinProperties, CubeFrame, StreamKind
+from rdbev_data.sources import LogWriter, encode_packet_cdr, open_log
+from support.captures import Section, build_pcapng, udp_frame
 
 Op = tuple[int, int, int]
 N_OPS = 9

@@ -7,14 +7,14 @@ so a task given a path relative to the caller's folder fails there."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
+from support import child_env
+
 START_TIMEOUT_S = 90.0
 
 
@@ -33,8 +33,7 @@ class DaskCluster:
 def _spawn(
     args: list[str], log: Path, cwd: Path | None = None, env_extra: dict[str, str] | None = None
 ) -> subprocess.Popen[bytes]:
-    env = {**os.environ, **(env_extra or {})}
-    env["PYTHONPATH"] = os.pathsep.join([str(HERE), *filter(None, [env.get("PYTHONPATH")])])
+    env = child_env(**(env_extra or {}))  # the workers import support.tasks
     env.pop("DASK_SCHEDULER_ADDRESS", None)
     with log.open("wb") as out:
         return subprocess.Popen(
