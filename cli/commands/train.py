@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from rdbev_data.model import AMP_MODES, AUGMENTS, CHIRP_MODES, INPUT_NORMS, PRESETS, RD_ABLATIONS
+from rdbev_data.model import AMP_MODES, AUGMENTS, INPUT_NORMS, LIFTS, PRESETS, RD_ABLATIONS
 
 from .._common import echo_json, reports_errors, storage_options_option
 
@@ -13,7 +13,15 @@ from .._common import echo_json, reports_errors, storage_options_option
 @click.argument("dataset")
 @click.option("--res", type=float, help="Label resolution in metres: 0.5 (default), 0.4, 0.35.")
 @click.option(
-    "--chirps", type=click.Choice(CHIRP_MODES), help="Chirps fed to the model (default AB)."
+    "--lift",
+    type=click.Choice(LIFTS),
+    help="RD-to-BEV lift: polar (default: beams from the rig's steering vectors, sampled "
+    "at each cell's range and azimuth) or learned (the paper's fully learned projection).",
+)
+@click.option(
+    "--chirps",
+    help="Chirps fed to the model: AB (default, A+B), A, B, or any of the rig's chirp "
+    "labels separated by commas (A,B,D).",
 )
 @click.option(
     "--rd-ablation",
@@ -23,9 +31,9 @@ from .._common import echo_json, reports_errors, storage_options_option
 @click.option(
     "--input-norm",
     type=click.Choice(INPUT_NORMS),
-    help="Input amplitude normalisation: rms (default, the paper: per RD cell over the "
-    "antennas), frame (per frame and chirp, keeps cell strengths) or log (per RD cell, "
-    "then scaled by the cell's log strength).",
+    help="Input amplitude normalisation: frame (the polar lift's default: per frame and "
+    "chirp, keeps cell strengths), rms (the learned lift's default, the paper: per RD "
+    "cell over the antennas) or log (per RD cell, then scaled by the cell's log strength).",
 )
 @click.option(
     "--augment",
@@ -80,6 +88,7 @@ from .._common import echo_json, reports_errors, storage_options_option
 def command(
     dataset: str,
     res: float | None,
+    lift: str | None,
     chirps: str | None,
     rd_ablation: str | None,
     input_norm: str | None,
@@ -100,15 +109,17 @@ def command(
 ) -> None:
     """Train the RD-to-BEV model on DATASET's train split, validating on val each epoch.
 
-    Defaults are the paper's: AdamW, lr 1e-4 with cosine decay, 50 epochs, batch 4,
-    masked focal loss over M_sup, labels at 0.5 m.  After every epoch RUN_DIR holds
-    checkpoint.pt (resumable with --resume, which keeps the run's own settings) and
-    history.json (loss and validation AP per epoch).
+    Training defaults are the paper's: AdamW, lr 1e-4 with cosine decay, 50 epochs,
+    batch 4, masked focal loss over M_sup, labels at 0.5 m.  The network defaults to the
+    polar lift; --lift learned is the paper's fully learned projection.  After every
+    epoch RUN_DIR holds checkpoint.pt (resumable with --resume, which keeps the run's own
+    settings) and history.json (loss and validation AP per epoch).
 
     \b
     Examples:
       rdbev train drive.zarr --res 0.5 -o runs/ab
       rdbev train drive.zarr --chirps B --preset tiny --epochs 5 --device cpu -o runs/b
+      rdbev train drive.zarr --lift learned -o runs/paper
       rdbev train drive.zarr --rd-ablation doppler --res 0.4 -o runs/doppler
       rdbev train drive.zarr -o runs/ab --resume
       rdbev train https://host/drive.zarr --preset tiny -o runs/remote
@@ -122,6 +133,7 @@ def command(
         run_dir,
         res_m=res,
         preset=preset,
+        lift=lift,
         chirps=chirps,
         rd_ablation=rd_ablation,
         input_norm=input_norm,

@@ -1,4 +1,4 @@
-"""The reference RD-to-BEV model of the paper: data, network, loss, training, prediction.
+"""The reference RD-to-BEV model: data, networks, loss, training, prediction.
 
 torch is optional (extra ``torch``).  This package imports it lazily: the configs
 (:class:`ModelConfig`, :class:`TrainConfig`, presets) and :class:`StreamingAP` work
@@ -15,140 +15,65 @@ Typical use::
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from ..errors import ModelError
 
-if TYPE_CHECKING:
-    from ._ablation import apply_input_ablation
-    from ._augment import mirror_batch, mirror_check
-    from ._checkpoint import (
-        CHECKPOINT_NAME,
-        Checkpoint,
-        checkpoint_path,
-        file_sha256,
-        load_checkpoint,
-        save_checkpoint,
-    )
-    from ._config import (
-        AMP_MODES,
-        AUGMENTS,
-        CHIRP_MODES,
-        INPUT_NORMS,
-        PRESETS,
-        RD_ABLATIONS,
-        ModelConfig,
-        TrainConfig,
-        grid_for_res,
-        model_config,
-    )
-    from ._data import (
-        EmptySplitError,
-        RdBevFrames,
-        batch_loader,
-        cube_to_input,
-        labels_to_targets,
-    )
-    from ._loss import masked_focal_loss
-    from ._metrics import StreamingAP
-    from ._network import NORM_EPS, RdBevNet, build_model, count_parameters, normalize_rd
-    from ._predict import predict
-    from ._train import TrainResult, resolve_amp, resolve_device, train
-
-__all__ = [
-    "AMP_MODES",
-    "AUGMENTS",
-    "CHECKPOINT_NAME",
-    "CHIRP_MODES",
-    "INPUT_NORMS",
-    "NORM_EPS",
-    "PRESETS",
-    "RD_ABLATIONS",
-    "TORCH_MISSING",
-    "Checkpoint",
-    "EmptySplitError",
-    "ModelConfig",
-    "RdBevFrames",
-    "RdBevNet",
-    "StreamingAP",
-    "TrainConfig",
-    "TrainResult",
-    "apply_input_ablation",
-    "batch_loader",
-    "build_model",
-    "checkpoint_path",
-    "count_parameters",
-    "cube_to_input",
-    "file_sha256",
-    "grid_for_res",
-    "labels_to_targets",
-    "load_checkpoint",
-    "masked_focal_loss",
-    "mirror_batch",
-    "mirror_check",
-    "model_config",
-    "normalize_rd",
-    "predict",
-    "require_torch",
-    "resolve_amp",
-    "resolve_device",
-    "save_checkpoint",
-    "train",
-]
-
 TORCH_MISSING = "the model needs the torch extra: pip install 'rdbev-data[torch]'"
 
-# name -> private module; modules marked False import without torch.
-_LOCATIONS: dict[str, tuple[str, bool]] = {
-    **{
-        n: ("_config", False)
-        for n in (
+# The one table of this package's public names: private module -> (needs torch, names).
+_MODULES: dict[str, tuple[bool, tuple[str, ...]]] = {
+    "_config": (
+        False,
+        (
             "AMP_MODES",
             "AUGMENTS",
             "CHIRP_MODES",
+            "DEFAULT_INPUT_NORM",
             "INPUT_NORMS",
+            "LIFTS",
             "PRESETS",
             "RD_ABLATIONS",
             "ModelConfig",
+            "RadarGeometry",
             "TrainConfig",
             "grid_for_res",
             "model_config",
-        )
-    },
-    "StreamingAP": ("_metrics", False),
-    "apply_input_ablation": ("_ablation", True),
-    "mirror_batch": ("_augment", True),
-    "mirror_check": ("_augment", True),
-    **{
-        n: ("_checkpoint", True)
-        for n in (
+            "parse_chirps",
+        ),
+    ),
+    "_metrics": (False, ("StreamingAP",)),
+    "_ablation": (True, ("apply_input_ablation",)),
+    "_augment": (True, ("mirror_batch", "mirror_check")),
+    "_checkpoint": (
+        True,
+        (
             "CHECKPOINT_NAME",
             "Checkpoint",
-            "EmptySplitError",
             "checkpoint_path",
             "file_sha256",
             "load_checkpoint",
             "save_checkpoint",
-        )
-    },
-    **{
-        n: ("_data", True)
-        for n in (
-            "EmptySplitError",
-            "RdBevFrames",
-            "batch_loader",
-            "cube_to_input",
-            "labels_to_targets",
-        )
-    },
-    "masked_focal_loss": ("_loss", True),
-    **{
-        n: ("_network", True)
-        for n in ("NORM_EPS", "RdBevNet", "build_model", "count_parameters", "normalize_rd")
-    },
-    "predict": ("_predict", True),
-    **{n: ("_train", True) for n in ("TrainResult", "resolve_amp", "resolve_device", "train")},
+        ),
+    ),
+    "_data": (
+        True,
+        ("EmptySplitError", "RdBevFrames", "batch_loader", "cube_to_input", "labels_to_targets"),
+    ),
+    "_loss": (True, ("masked_focal_loss",)),
+    "_network": (
+        True,
+        ("NORM_EPS", "LearnedLiftNet", "build_model", "count_parameters", "normalize_rd"),
+    ),
+    "_polar": (True, ("PolarLiftNet", "beam_angles_deg")),
+    "_predict": (True, ("predict",)),
+    "_train": (True, ("TrainResult", "resolve_amp", "resolve_device", "train")),
 }
+_LOCATIONS = {
+    name: (module, torch) for module, (torch, names) in _MODULES.items() for name in names
+}
+
+__all__ = sorted([*_LOCATIONS, "TORCH_MISSING", "require_torch"])
 
 
 def require_torch() -> Any:

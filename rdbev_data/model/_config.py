@@ -1,76 +1,114 @@
 """Configurations of the reference model and its training (no torch needed).
 
-:class:`ModelConfig` fixes the network (preset widths, input ablations, input shape and
-BEV grid) and is stored in every checkpoint as a plain dict, so a checkpoint alone
-rebuilds its network.  :class:`TrainConfig` holds the optimisation settings of the
-paper (AdamW, lr 1e-4, cosine decay, 50 epochs, batch 4).
+:class:`ModelConfig` fixes the network (lift, preset widths, input ablations, the rig's
+chirps and array geometry, input shape and BEV grid) and is stored in every checkpoint as
+a plain dict, so a checkpoint alone rebuilds its network.  :class:`TrainConfig` holds the
+optimisation settings of the paper (AdamW, lr 1e-4, cosine decay, 50 epochs, batch 4).
+
+Two lifts from the RD cube to the BEV grid (``ModelConfig.lift``):
+
+- ``"polar"`` (the default): a rx-mixing layer initialised with the rig's steering
+  vectors forms per-RD-cell beams at ``n_azimuth`` angles, a learned Doppler reduction and
+  a small range x azimuth CNN follow, and every BEV cell samples those features at its own
+  range and azimuth from the radar's pose; a BEV encoder-decoder then refines.
+  See :mod:`._polar`.
+- ``"learned"`` (the paper's fully learned projection): rx mixing, per-chirp features,
+  an RD encoder and a convolutional projection onto the BEV grid that learns the whole
+  RD-to-BEV mapping.  See :mod:`._network`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import types
+import typing
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..config import GridSpec, format_res
+from ..config import GridSpec, RadarConfig, format_res
 from ..errors import ModelError
 
 __all__ = [
     "AMP_MODES",
     "AUGMENTS",
     "CHIRP_MODES",
+    "DEFAULT_INPUT_NORM",
     "INPUT_NORMS",
+    "LIFTS",
     "PRESETS",
     "RD_ABLATIONS",
     "ModelConfig",
+    "RadarGeometry",
     "TrainConfig",
     "grid_for_res",
     "model_config",
+    "parse_chirps",
 ]
 
+# The chirp selections of the paper's A/B waveform; any comma-separated subset of the
+# rig's chirp labels ("A,C") is accepted too (:func:`parse_chirps`).
 CHIRP_MODES = ("A", "B", "AB")
 RD_ABLATIONS = ("none", "doppler", "range")
 INPUT_NORMS = ("rms", "frame", "log")
+LIFTS = ("polar", "learned")
 AMP_MODES = ("auto", "none", "bf16", "fp16")
 # Training-time augmentation (see ._augment): "mirror" = the lateral mirror, each sample
 # with probability 1/2.
 AUGMENTS = ("none", "mirror")
 
-# How both presets reach the BEV grid: the RD encoder halves Doppler at every stage but
-# range only twice (200 gates -> 50, about 1.2 m each), a dense per-range-row projection
-# gives 16 features at each of the W / 4 lateral BEV positions (where what the channels
-# say about the angle can be placed), and the decoder starts at (H, W) / 4.  The widths below
-# were chosen with it; ModelConfig's own defaults (range halved at every stage, a
-# bilinear resize, the decoder from an eighth) are the first design, kept so that its
-# checkpoints still load.
-_PROJECTION: dict[str, Any] = {
+# The input normalisation each lift is built for.  The polar lift beamforms before any
+# nonlinearity, which needs the cells' relative strengths ("frame"); the paper's per-cell
+# "rms" would give a noise cell the same beam power as a target.
+DEFAULT_INPUT_NORM = {"polar": "frame", "learned": "rms"}
+
+# Channel widths per preset and lift.  "default" is the paper's model size (about 3.2M
+# trainable parameters, pinned by a test for both lifts); "tiny" trains on a CPU in
+# minutes.  The learned lift's RD encoder halves Doppler at every stage but range only
+# twice (200 gates -> 50 rows of about 1.2 m), and a dense per-range-row projection gives
+# ``projection_channels`` features at each of the W / 4 lateral positions.
+_LEARNED_LAYOUT: dict[str, Any] = {
     "range_strides": (2, 2, 1, 1, 1),
     "projection_channels": 16,
     "bev_start_div": 4,
 }
-
-# Channel widths per preset.  "default" gives about 3.2M trainable parameters (the
-# paper's model size, pinned by a test); "tiny" about 0.35M, to train on a CPU in minutes.
-PRESETS: dict[str, dict[str, Any]] = {
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "default": {
-        "mix_channels": 32,
-        "feature_channels": 32,
-        "fused_channels": 48,
-        "encoder_channels": (48, 96, 128, 192),
-        "latent_channels": 224,
-        "decoder_channels": (160, 128, 64, 32),
-        "refine_blocks": 2,
-        **_PROJECTION,
+        "polar": {
+            "n_azimuth": 48,
+            "doppler_features": 8,
+            "polar_channels": (64, 128, 160),
+            "bev_channels": (64, 176, 288),
+            "bev_full_convs": 2,
+        },
+        "learned": {
+            "mix_channels": 32,
+            "feature_channels": 32,
+            "fused_channels": 48,
+            "encoder_channels": (48, 96, 128, 192),
+            "latent_channels": 224,
+            "decoder_channels": (160, 128, 64, 32),
+            "refine_blocks": 2,
+            **_LEARNED_LAYOUT,
+        },
     },
     "tiny": {
-        "mix_channels": 8,
-        "feature_channels": 8,
-        "fused_channels": 12,
-        "encoder_channels": (16, 24, 32, 48),
-        "latent_channels": 64,
-        "decoder_channels": (48, 32, 16, 8),
-        "refine_blocks": 1,
-        **_PROJECTION,
+        "polar": {
+            "n_azimuth": 32,
+            "doppler_features": 4,
+            "polar_channels": (24, 24, 24),
+            "bev_channels": (12, 24, 48),
+            "bev_full_convs": 1,
+        },
+        "learned": {
+            "mix_channels": 8,
+            "feature_channels": 8,
+            "fused_channels": 12,
+            "encoder_channels": (16, 24, 32, 48),
+            "latent_channels": 64,
+            "decoder_channels": (48, 32, 16, 8),
+            "refine_blocks": 1,
+            **_LEARNED_LAYOUT,
+        },
     },
 }
 
@@ -85,79 +123,165 @@ def grid_for_res(res_m: float) -> GridSpec:
         ) from None
 
 
+def parse_chirps(chirps: str, labels: tuple[str, ...]) -> tuple[int, ...]:
+    """Indices into the rig's ``labels`` of a chirp selection.
+
+    ``chirps`` is a comma-separated list of labels (``"A,C"``), one label (``"B"``), or
+    the labels written together when each is one character (``"AB"``, the paper's A+B).
+    Raises :class:`ModelError` naming the rig's labels for an unknown or repeated one.
+    """
+    text = str(chirps).strip()
+    if "," in text:
+        names = [part.strip() for part in text.split(",")]
+    elif text in labels:
+        names = [text]
+    elif text and all(len(label) == 1 for label in labels):
+        names = list(text)
+    else:
+        names = [text]
+    unknown = [n for n in names if n not in labels]
+    if not names or unknown or len(set(names)) != len(names):
+        raise ModelError(
+            f"chirps = {chirps!r} is not a selection of the rig's chirps {list(labels)!r}; "
+            "give labels separated by commas, e.g. " + repr(",".join(labels[: min(2, len(labels))]))
+        )
+    return tuple(sorted(labels.index(n) for n in names))
+
+
+@dataclass(frozen=True)
+class RadarGeometry:
+    """What the polar lift needs of the rig's radar: its pose in the LiDAR frame (x, y in
+    metres, yaw and HFOV in degrees), the range gate (metres), the carrier (Hz), the rx
+    positions along the radar's y axis (metres) and the optional per-rx calibration (see
+    :class:`~rdbev_data.config.RadarConfig`)."""
+
+    x_m: float = 1.2
+    y_m: float = 0.0
+    yaw_deg: float = 0.0
+    hfov_deg: float = 64.0
+    range_gate_m: float = 0.33
+    carrier_hz: float = RadarConfig.carrier_hz
+    rx_positions_m: tuple[float, ...] = RadarConfig.rx_positions_m
+    rx_gain: tuple[float, ...] = ()
+    rx_phase_deg: tuple[float, ...] = ()
+
+    @classmethod
+    def from_radar(cls, radar: RadarConfig) -> RadarGeometry:
+        return cls(**{f.name: getattr(radar, f.name) for f in dataclasses.fields(cls)})
+
+    def radar(self) -> RadarConfig:
+        """A :class:`RadarConfig` with this geometry (other fields at their defaults)."""
+        try:
+            return RadarConfig(
+                n_rx=len(self.rx_positions_m),
+                **{f.name: getattr(self, f.name) for f in dataclasses.fields(self)},
+            )
+        except ValueError as exc:
+            raise ModelError(f"model radar geometry is invalid: {exc}") from None
+
+
 @dataclass(frozen=True)
 class ModelConfig:
-    """Everything that fixes the network: preset widths, input ablations, shapes, grid.
+    """Everything that fixes the network: lift, preset widths, ablations, shapes, grid.
 
-    ``chirps``: "A" (first stored chirp only), "B" (second only) or "AB" (both); the
-    absent chirp is zeroed, the architecture is unchanged.  ``rd_ablation``: "none",
-    "doppler" (mean over Doppler broadcast back) or "range" (mean over range broadcast
-    back).  ``input_norm``: "rms" (the paper: each RD cell divided by its RMS amplitude
-    across receive antennas, which keeps phases and relative amplitudes across antennas
-    but removes the cell's strength) or "frame" (each chirp of a frame divided by its RMS
-    over all cells and antennas, which keeps the relative strength of cells as well) or
-    "log" (the paper's per-cell form, then each cell scaled by the log of its strength
-    against the chirp's mean: phases as with "rms", strength on a compressed scale).
-    ``range_strides``: the range stride (1 or 2) of each RD encoder stage and of the
-    latent (Doppler is halved at every one); ``projection_channels``: 0 for a bilinear
-    resize of the RD latent onto the BEV grid, P > 0 for a dense per-range-row map of all
-    channels and Doppler columns to P channels at each lateral BEV position;
-    ``bev_start_div``: the decoder starts at (H, W) / bev_start_div and doubles per stage
-    (never past (H, W)).  The presets set these (see ``_PROJECTION``); the defaults here
-    are the first design, which old checkpoints were trained with.
-    ``n_chirps, n_rx, n_range, n_doppler`` give the stored cube shape the model
-    reads; ``grid`` the BEV grid it writes (``grid.shape`` = output (H, W)).
+    ``lift``: "polar" or "learned" (module docstring).  ``chirps``: the chirps fed to the
+    model, a selection of ``chirp_labels`` (:func:`parse_chirps`: "A", "B", "AB", "A,C");
+    the learned lift zeroes the others and keeps its architecture (the paper's ablation),
+    the polar lift reads only the selected ones.  ``rd_ablation``: "none", "doppler" (mean
+    over Doppler broadcast back) or "range" (mean over range broadcast back).
+    ``input_norm``: "rms" (the paper: each RD cell divided by its RMS amplitude across
+    receive antennas, which keeps phases and relative amplitudes across antennas but
+    removes the cell's strength), "frame" (each chirp of a frame divided by its RMS over
+    all cells and antennas, which keeps the relative strength of cells as well) or "log"
+    (the paper's per-cell form, then each cell scaled by the log of its strength against
+    the chirp's mean).  ``n_rx, n_range, n_doppler`` give the stored cube shape;
+    ``geometry`` the radar's pose and array; ``grid`` the BEV grid it writes
+    (``grid.shape`` = output (H, W)).
+
+    Polar lift: ``n_azimuth`` beams uniform in azimuth over +-``azimuth_span_deg`` / 2,
+    ``learn_mixing`` (the beams start as the steering vectors and are trained, or stay
+    fixed), ``doppler_features`` learned projections of each beam's log power over
+    Doppler (beside its mean and maximum), ``polar_channels`` the widths of the range x
+    azimuth CNN, ``bev_channels`` the BEV encoder-decoder widths at full, half and quarter
+    resolution and ``bev_full_convs`` its convolutions at full resolution.
+
+    Learned lift: ``mix_channels`` (Rx -> K), ``feature_channels``, ``fused_channels``,
+    ``encoder_channels`` with ``range_strides`` (1 or 2 per stage and for the latent;
+    Doppler is halved at every one), ``latent_channels``, ``projection_channels`` (0: a
+    bilinear resize of the RD latent onto the BEV grid; P > 0: a dense per-range-row map
+    of all channels and Doppler columns to P channels at each lateral BEV position),
+    ``bev_start_div`` (the decoder starts at (H, W) / bev_start_div), ``decoder_channels``
+    and ``refine_blocks``.
     """
 
-    preset: str = "default"
+    preset: str = "tiny"
+    lift: str = "polar"
     chirps: str = "AB"
+    chirp_labels: tuple[str, ...] = ("A", "B")
     rd_ablation: str = "none"
-    input_norm: str = "rms"
-    n_chirps: int = 2
+    input_norm: str = "frame"
     n_rx: int = 8
     n_range: int = 200
     n_doppler: int = 128
-    mix_channels: int = 32
-    feature_channels: int = 32
-    fused_channels: int = 48
-    encoder_channels: tuple[int, ...] = (48, 96, 128, 192)
-    latent_channels: int = 256
-    decoder_channels: tuple[int, ...] = (160, 128, 64, 32)
-    refine_blocks: int = 2
-    range_strides: tuple[int, ...] = (2, 2, 2, 2, 2)
-    projection_channels: int = 0
-    bev_start_div: int = 8
     grid: GridSpec = field(default_factory=GridSpec)
+    geometry: RadarGeometry = field(default_factory=RadarGeometry)
+    # polar lift
+    n_azimuth: int = 32
+    azimuth_span_deg: float = 80.0
+    learn_mixing: bool = True
+    doppler_features: int = 4
+    polar_channels: tuple[int, ...] = (24, 24, 24)
+    bev_channels: tuple[int, ...] = (12, 24, 48)
+    bev_full_convs: int = 1
+    # learned lift (the paper's)
+    mix_channels: int = 8
+    feature_channels: int = 8
+    fused_channels: int = 12
+    encoder_channels: tuple[int, ...] = (16, 24, 32, 48)
+    latent_channels: int = 64
+    decoder_channels: tuple[int, ...] = (48, 32, 16, 8)
+    refine_blocks: int = 1
+    range_strides: tuple[int, ...] = (2, 2, 1, 1, 1)
+    projection_channels: int = 16
+    bev_start_div: int = 4
 
     def __post_init__(self) -> None:
         _choice("preset", self.preset, tuple(PRESETS) + ("custom",))
-        _choice("chirps", self.chirps, CHIRP_MODES)
+        _choice("lift", self.lift, LIFTS)
         _choice("rd_ablation", self.rd_ablation, RD_ABLATIONS)
         _choice("input_norm", self.input_norm, INPUT_NORMS)
-        if self.n_chirps != 2:
-            raise ModelError(
-                f"n_chirps = {self.n_chirps!r}: the model reads the two chirps of the A/B "
-                "waveform; the dataset's cubes must have 2 chirps"
-            )
+        parse_chirps(self.chirps, self.chirp_labels)
         for name in (
             "n_rx",
             "n_range",
             "n_doppler",
+            "n_azimuth",
             "mix_channels",
             "feature_channels",
             "fused_channels",
             "latent_channels",
+            "bev_full_convs",
         ):
             if int(getattr(self, name)) <= 0:
                 raise ModelError(f"{name} = {getattr(self, name)!r} must be > 0")
-        if not self.encoder_channels or min(self.encoder_channels) <= 0:
+        if self.doppler_features < 0:
+            raise ModelError(f"doppler_features = {self.doppler_features!r} must be >= 0")
+        if not 0 < self.azimuth_span_deg < 180:
+            raise ModelError(f"azimuth_span_deg = {self.azimuth_span_deg!r} must be in (0, 180)")
+        if len(self.geometry.rx_positions_m) != self.n_rx:
             raise ModelError(
-                f"encoder_channels = {self.encoder_channels!r} must be positive widths"
+                f"the radar geometry has {len(self.geometry.rx_positions_m)} rx positions "
+                f"but the cubes have {self.n_rx} rx; set radar.rx_positions_m in the rig"
             )
-        if not self.decoder_channels or min(self.decoder_channels) <= 0:
-            raise ModelError(
-                f"decoder_channels = {self.decoder_channels!r} must be positive widths"
-            )
+        for name, count in (("polar_channels", None), ("bev_channels", 3)):
+            widths = getattr(self, name)
+            if not widths or min(widths) <= 0 or (count is not None and len(widths) != count):
+                need = f"{count} positive widths" if count else "positive widths"
+                raise ModelError(f"{name} = {widths!r} must be {need}")
+        for name in ("encoder_channels", "decoder_channels"):
+            widths = getattr(self, name)
+            if not widths or min(widths) <= 0:
+                raise ModelError(f"{name} = {widths!r} must be positive widths")
         if self.refine_blocks < 0:
             raise ModelError(f"refine_blocks = {self.refine_blocks!r} must be >= 0")
         if len(self.range_strides) != len(self.encoder_channels) + 1 or not set(
@@ -179,62 +303,106 @@ class ModelConfig:
         return format_res(self.grid.res_m)
 
     @property
-    def input_shape(self) -> tuple[int, int, int, int]:
-        """Shape of one input frame as the model reads it: (chirp, 2 n_rx, range, doppler)."""
-        return (self.n_chirps, 2 * self.n_rx, self.n_range, self.n_doppler)
+    def n_chirps(self) -> int:
+        """Chirps per stored cube (the rig's)."""
+        return len(self.chirp_labels)
+
+    @property
+    def chirp_indices(self) -> tuple[int, ...]:
+        """Indices of the chirps fed to the model."""
+        return parse_chirps(self.chirps, self.chirp_labels)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (lists, numbers, strings) for checkpoints and JSON."""
-        out = dataclasses.asdict(self)
-        out["encoder_channels"] = list(self.encoder_channels)
-        out["decoder_channels"] = list(self.decoder_channels)
-        out["range_strides"] = list(self.range_strides)
-        out["grid"] = dataclasses.asdict(self.grid)
-        return out
+        return _plain(dataclasses.asdict(self))
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ModelError(f"model config has unknown key(s) {unknown!r}; known: {sorted(known)}")
-        kwargs = dict(data)
-        try:
-            if "grid" in kwargs:
-                kwargs["grid"] = GridSpec(**kwargs["grid"])
-            for key in ("encoder_channels", "decoder_channels", "range_strides"):
-                if key in kwargs:
-                    kwargs[key] = tuple(int(v) for v in kwargs[key])
-            return cls(**kwargs)
-        except (TypeError, ValueError) as exc:
-            if isinstance(exc, ModelError):
-                raise
-            raise ModelError(f"model config {data!r} is invalid: {exc}") from None
+        """The config of a ``to_dict`` result; field types come from the type hints."""
+        if "lift" not in data:
+            raise ModelError(
+                "the model config has no 'lift': the checkpoint was written by rdbev 0.1 "
+                "before the polar lift; train the model again with this version"
+            )
+        return _from_plain(cls, data, "model config")
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _from_plain(cls: type, data: Any, what: str) -> Any:
+    """Rebuild dataclass ``cls`` from plain JSON-like ``data`` using its type hints:
+    nested dataclasses from dicts, tuples from lists; unknown keys are an error."""
+    if not isinstance(data, dict):
+        raise ModelError(f"{what} {data!r} is not a mapping")
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ModelError(f"{what} has unknown key(s) {unknown!r}; known: {sorted(known)}")
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    try:
+        for key, value in data.items():
+            kwargs[key] = _coerce(hints[key], value, f"{what} {key!r}")
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, ModelError):
+            raise
+        raise ModelError(f"{what} {data!r} is invalid: {exc}") from None
+
+
+def _coerce(hint: Any, value: Any, what: str) -> Any:
+    origin = typing.get_origin(hint)
+    if dataclasses.is_dataclass(hint) and isinstance(hint, type):
+        if hint is GridSpec:
+            return GridSpec(**value)
+        return _from_plain(hint, value, what)
+    if origin is tuple:
+        args = typing.get_args(hint)
+        inner = args[0] if args else Any
+        return tuple(_coerce(inner, v, what) for v in value)
+    if origin in (typing.Union, types.UnionType):
+        options = [a for a in typing.get_args(hint) if a is not type(None)]
+        return None if value is None else _coerce(options[0], value, what)
+    if hint is float and isinstance(value, int | float) and not isinstance(value, bool):
+        return float(value)
+    return value
 
 
 def model_config(
-    preset: str = "default",
+    preset: str = "tiny",
     *,
+    lift: str = "polar",
     res_m: float = 0.5,
     chirps: str = "AB",
     rd_ablation: str = "none",
-    input_norm: str = "rms",
-    n_rx: int = 8,
-    n_range: int = 200,
-    n_doppler: int = 128,
+    input_norm: str | None = None,
+    radar: RadarConfig | None = None,
 ) -> ModelConfig:
-    """The :class:`ModelConfig` of a preset ("default" or "tiny") for a resolution."""
+    """The :class:`ModelConfig` of a preset ("default" or "tiny") and lift for a
+    resolution and a rig's radar (default: the reference rig).  ``input_norm`` None
+    takes the lift's own (``DEFAULT_INPUT_NORM``)."""
     _choice("preset", preset, tuple(PRESETS))
+    _choice("lift", lift, LIFTS)
+    radar = radar or RadarConfig()
     return ModelConfig(
         preset=preset,
+        lift=lift,
         chirps=chirps,
+        chirp_labels=tuple(radar.chirp_labels),
         rd_ablation=rd_ablation,
-        input_norm=input_norm,
-        n_rx=n_rx,
-        n_range=n_range,
-        n_doppler=n_doppler,
+        input_norm=input_norm or DEFAULT_INPUT_NORM[lift],
+        n_rx=radar.n_rx,
+        n_range=radar.n_range,
+        n_doppler=radar.n_doppler,
         grid=grid_for_res(res_m),
-        **PRESETS[preset],
+        geometry=RadarGeometry.from_radar(radar),
+        **PRESETS[preset][lift],
     )
 
 
@@ -285,14 +453,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ModelError(f"train config has unknown key(s) {unknown!r}; known: {sorted(known)}")
-        try:
-            return cls(**data)
-        except TypeError as exc:
-            raise ModelError(f"train config {data!r} is invalid: {exc}") from None
+        return _from_plain(cls, data, "train config")
 
 
 def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:

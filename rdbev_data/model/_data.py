@@ -2,7 +2,7 @@
 
 One item (a dict of tensors) per frame:
 
-- ``"rd"``: float32 (2 chirps, 2 n_rx, R, D).  The stored int16 cube (chirp, rx, range,
+- ``"rd"``: float32 (n_chirps, 2 n_rx, R, D).  The stored int16 cube (chirp, rx, range,
   doppler, re/im) is reordered so that the channels of each chirp are
   ``[re rx0, ..., re rx(n-1), im rx0, ..., im rx(n-1)]`` (:func:`cube_to_input`);
   values are the raw ADC-scale numbers (the network normalises them).

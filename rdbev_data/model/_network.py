@@ -1,16 +1,20 @@
-"""The RD-to-BEV network of the paper (Pre-Beamforming RD-to-BEV Learning Network).
+"""The networks' shared parts, and the paper's RD-to-BEV network with its fully learned
+projection (``ModelConfig.lift = "learned"``; Pre-Beamforming RD-to-BEV Learning
+Network).  The default lift is the polar one (:mod:`._polar`); :func:`build_model`
+builds either.
 
 Convolutions only: no angle FFT, no geometric projection.  Per frame the input is a float
-tensor (2 chirps, 2 n_rx, R, D), channels ``[re rx0..rx7, im rx0..rx7]`` per chirp.
+tensor (n_chirps, 2 n_rx, R, D), channels ``[re rx0..rx7, im rx0..rx7]`` per chirp.
 
-1. input ablations (:func:`~._ablation.apply_input_ablation`);
+1. input ablations (:func:`~._ablation.apply_input_ablation`; chirps not selected are
+   zeroed, as in the paper's single-chirp setting);
 2. per RD cell and chirp: ``x / (sqrt(mean_rx(re^2 + im^2)) + eps)`` (the paper;
    ``input_norm="frame"`` divides by the RMS over the whole chirp instead, ``"log"``
    keeps the paper's form and scales each cell by its log strength, see
    :func:`normalize_rd`);
 3. a 1x1 Rx->K mixing conv, the same weights for both chirps;
 4. a per-chirp feature extractor (two 3x3 convs), shared by both chirps;
-5. concatenation of the two chirps + 1x1 fusion conv;
+5. concatenation of the chirps + 1x1 fusion conv;
 6. an RD encoder: per width a 3x3 conv with stride (range_strides[k], 2) and a 3x3
    conv; with the presets' strides (2, 2, 1, 1 and 1 for the latent) 200 x 128 RD cells
    become 50 range rows (about 1.2 m each) x 4 Doppler columns;
@@ -23,9 +27,13 @@ tensor (2 chirps, 2 n_rx, R, D), channels ``[re rx0..rx7, im rx0..rx7]`` per chi
    H / 4 rows; two coordinate channels (cell x and y scaled to [-1, 1]); then per
    decoder width a bilinear resize to the next BEV size ((H, W) / 4, / 2, / 1, / 1) and
    two 3x3 convs.  (``projection_channels=0``, ``bev_start_div=8`` and range stride 2
-   everywhere is the first design: a 7 x 4 latent resized onto (H, W) / 8, whose 9 m
-   range rows left the tiny model below the range-energy baseline on three of five
-   simulations; it stays for old checkpoints);
+   everywhere give the first design of rdbev 0.1: a 7 x 4 latent resized onto
+   (H, W) / 8, whose 9 m range rows left the tiny model below the range-energy
+   baseline.)  The projection is shared by all range rows, so the lateral position an
+   angle feature is written to cannot depend on range, while y = r sin(azimuth) does;
+   and range rows are resized onto BEV x rows, while x = r cos(azimuth).  Both are why
+   this lift lost to a delay-and-sum beamformer on the project's simulations and the
+   polar lift (:mod:`._polar`) is the default;
 8. residual BEV refinement blocks and a 1x1 head giving one occupancy logit per cell.
 
 Every conv is followed by GroupNorm and SiLU (GroupNorm because batches are small).
@@ -42,12 +50,20 @@ from torch import nn
 from ._ablation import apply_input_ablation
 from ._config import ModelConfig
 
-__all__ = ["NORM_EPS", "RdBevNet", "build_model", "count_parameters", "normalize_rd"]
+__all__ = [
+    "NORM_EPS",
+    "PRIOR_P",
+    "ConvBlock",
+    "LearnedLiftNet",
+    "build_model",
+    "count_parameters",
+    "normalize_rd",
+]
 
 NORM_EPS = 1e-6
 # Prior occupancy probability for the head's bias (as in the focal-loss paper): the first
 # steps then start near the true (small) positive fraction instead of p = 0.5.
-_PRIOR_P = 0.01
+PRIOR_P = 0.01
 
 
 def normalize_rd(
@@ -111,15 +127,18 @@ class ResidualBlock(nn.Module):
         return F.silu(x + self.norm2(self.conv2(self.conv1(x))))
 
 
-class RdBevNet(nn.Module):
-    """RD cube -> BEV occupancy logits; see the module docstring for the layers.
+class LearnedLiftNet(nn.Module):
+    """RD cube -> BEV occupancy logits with the paper's learned projection; see the module
+    docstring for the layers.
 
-    ``forward(x)``: x float (B, 2, 2 n_rx, R, D) -> logits float (B, H, W) with
+    ``forward(x)``: x float (B, n_chirps, 2 n_rx, R, D) -> logits float (B, H, W) with
     (H, W) = ``config.grid.shape``.
     """
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
+        if config.lift != "learned":
+            raise ValueError(f"LearnedLiftNet needs lift 'learned', got {config.lift!r}")
         self.config = config
         c = config
         self.mix = nn.Conv2d(2 * c.n_rx, c.mix_channels, 1)
@@ -127,7 +146,7 @@ class RdBevNet(nn.Module):
             ConvBlock(c.mix_channels, c.feature_channels),
             ConvBlock(c.feature_channels, c.feature_channels),
         )
-        self.fusion = ConvBlock(2 * c.feature_channels, c.fused_channels, kernel=1)
+        self.fusion = ConvBlock(c.n_chirps * c.feature_channels, c.fused_channels, kernel=1)
         stages: list[nn.Module] = []
         width = c.fused_channels
         strides = [(r, 2) for r in c.range_strides]
@@ -170,17 +189,17 @@ class RdBevNet(nn.Module):
         self.refine = nn.Sequential(*[ResidualBlock(width) for _ in range(c.refine_blocks)])
         self.head = nn.Conv2d(width, 1, 1)
         if self.head.bias is not None:
-            nn.init.constant_(self.head.bias, -math.log((1 - _PRIOR_P) / _PRIOR_P))
+            nn.init.constant_(self.head.bias, -math.log((1 - PRIOR_P) / PRIOR_P))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         c = self.config
         batch = x.shape[0]
-        x = apply_input_ablation(x, c.chirps, c.rd_ablation)
+        x = apply_input_ablation(x, c.chirp_indices, c.rd_ablation, c.n_chirps)
         x = normalize_rd(x, c.n_rx, mode=c.input_norm)
         r, d = x.shape[-2:]
-        per_chirp = x.reshape(batch * 2, 2 * c.n_rx, r, d)
+        per_chirp = x.reshape(batch * c.n_chirps, 2 * c.n_rx, r, d)
         feats = self.extractor(self.mix(per_chirp))
-        feats = feats.reshape(batch, 2 * c.feature_channels, r, d)
+        feats = feats.reshape(batch, c.n_chirps * c.feature_channels, r, d)
         z = self.latent(self.rd_encoder(self.fusion(feats)))
         z = z + self.context(z.mean(dim=(2, 3), keepdim=True))
         if self.projection is not None:
@@ -212,9 +231,14 @@ def _coordinates(z: torch.Tensor) -> torch.Tensor:
     return grid.unsqueeze(0).expand(batch, -1, -1, -1)
 
 
-def build_model(config: ModelConfig) -> RdBevNet:
-    """A freshly initialised :class:`RdBevNet` (seed torch first for reproducible weights)."""
-    return RdBevNet(config)
+def build_model(config: ModelConfig) -> nn.Module:
+    """A freshly initialised network of ``config.lift``: :class:`~._polar.PolarLiftNet`
+    or :class:`LearnedLiftNet` (seed torch first for reproducible weights)."""
+    if config.lift == "polar":
+        from ._polar import PolarLiftNet
+
+        return PolarLiftNet(config)
+    return LearnedLiftNet(config)
 
 
 def count_parameters(model: nn.Module) -> int:

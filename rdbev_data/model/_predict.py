@@ -109,7 +109,7 @@ def predict(
     producer = {
         "kind": "model",
         # The table row: the paper's "Ours", with the preset, input and checkpoint.
-        "name": f"RD-BEV {mcfg.preset} {mcfg.chirps}/{mcfg.rd_ablation} ({sha[:8]})",
+        "name": f"RD-BEV {mcfg.preset} {mcfg.lift} {mcfg.chirps}/{mcfg.rd_ablation} ({sha[:8]})",
         "checkpoint_sha256": sha,
         "config": {
             "model": mcfg.to_dict(),

@@ -28,7 +28,7 @@ from .. import __version__
 from ..errors import ModelError
 from ._augment import mirror_batch, mirror_check
 from ._checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
-from ._config import TrainConfig, model_config
+from ._config import DEFAULT_INPUT_NORM, TrainConfig, model_config
 from ._data import EmptySplitError, RdBevFrames, batch_loader
 from ._loss import masked_focal_loss
 from ._metrics import StreamingAP
@@ -144,12 +144,15 @@ def _resolve_settings(
     model_defaults = {
         "res_m": 0.5,
         "preset": "default",
+        "lift": "polar",
         "chirps": "AB",
         "rd_ablation": "none",
-        "input_norm": "rms",
+        "input_norm": None,  # the lift's own (DEFAULT_INPUT_NORM)
     }
     if resume_from is None:
         settings = {k: (v if v is not None else model_defaults[k]) for k, v in given_model.items()}
+        if settings["input_norm"] is None:
+            settings["input_norm"] = DEFAULT_INPUT_NORM[settings["lift"]]
         base = base_train or TrainConfig()
         overrides = {k: v for k, v in given_train.items() if v is not None}
         return settings, replace(base, **overrides)
@@ -178,6 +181,7 @@ def train(
     *,
     res_m: float | None = None,
     preset: str | None = None,
+    lift: str | None = None,
     chirps: str | None = None,
     rd_ablation: str | None = None,
     input_norm: str | None = None,
@@ -196,9 +200,11 @@ def train(
 ) -> TrainResult:
     """Train the model on the "train" split of ``dataset`` (labels at ``res_m``) into ``run_dir``.
 
-    Unset options take the paper's defaults (0.5 m, preset "default", chirps "AB", no RD
-    ablation, per-cell "rms" input normalisation, :class:`TrainConfig`), or with ``resume=True`` the run's own settings,
-    which any option given must then match.  ``config`` is a base :class:`TrainConfig`
+    Unset options take the defaults (0.5 m, preset "default", the polar lift, chirps "AB",
+    no RD ablation, the lift's input normalisation: "frame" for the polar lift, the
+    paper's per-cell "rms" for the learned one, and the paper's :class:`TrainConfig`), or
+    with ``resume=True`` the run's own settings, which any option given must then match.
+    ``chirps`` is any selection of the dataset's chirp labels (``"AB"``, ``"A,C"``).  ``config`` is a base :class:`TrainConfig`
     that ``epochs``, ``batch_size``, ``lr``, ``seed``, ``amp`` and ``augment`` override.
     Validation uses the "val" split when it has frames (else val_ap is None).
     """
@@ -215,6 +221,7 @@ def train(
             "model": {
                 "res_m": mc.grid.res_m,
                 "preset": mc.preset,
+                "lift": mc.lift,
                 "chirps": mc.chirps,
                 "rd_ablation": mc.rd_ablation,
                 "input_norm": mc.input_norm,
@@ -228,6 +235,7 @@ def train(
     given_model = {
         "res_m": res_m,
         "preset": preset,
+        "lift": lift,
         "chirps": chirps,
         "rd_ablation": rd_ablation,
         "input_norm": input_norm,
@@ -247,28 +255,28 @@ def train(
     train_set = RdBevFrames(dataset, "train", settings["res_m"], storage_options=storage_options)
     val_set = _optional_split(dataset, "val", settings["res_m"], storage_options)
     radar = train_set.rig.radar
-    if radar.n_chirps != 2:
-        raise ModelError(
-            f"{dataset}: cubes have {radar.n_chirps} chirps {radar.chirp_labels!r}; the model "
-            "needs the two chirps of the A/B waveform"
-        )
     if ckpt is not None and ckpt.dataset_id != train_set.dataset_id:
         raise ModelError(
             f"{ckpt_file} was trained on dataset {ckpt.dataset_id!r}, but {dataset} is "
             f"{train_set.dataset_id!r}; resume on the same dataset"
         )
-    mcfg = model_config(
-        settings["preset"],
-        res_m=settings["res_m"],
-        chirps=settings["chirps"],
-        rd_ablation=settings["rd_ablation"],
-        input_norm=settings["input_norm"],
-        n_rx=radar.n_rx,
-        n_range=radar.n_range,
-        n_doppler=radar.n_doppler,
-    )
+    try:
+        mcfg = model_config(
+            settings["preset"],
+            lift=settings["lift"],
+            res_m=settings["res_m"],
+            chirps=settings["chirps"],
+            rd_ablation=settings["rd_ablation"],
+            input_norm=settings["input_norm"],
+            radar=radar,
+        )
+    except ModelError as exc:
+        raise ModelError(f"{dataset}: {exc}") from None
     if ckpt is not None and ckpt.model_config != mcfg:
-        raise ModelError(f"{ckpt_file}: its model config differs from this dataset's input shape")
+        raise ModelError(
+            f"{ckpt_file}: its model config differs from this dataset's (input shape, chirps "
+            "or radar geometry); resume on the dataset it was trained on"
+        )
     if tcfg.augment == "mirror":
         why = mirror_check(train_set.rig, mcfg.grid)
         if why is not None:

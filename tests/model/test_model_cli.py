@@ -148,7 +148,7 @@ def test_without_torch_one_line_error(dataset: Path, tmp_path: Path) -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     message = "error: the model needs the torch extra: pip install 'rdbev-data[torch]'"
-    assert out.stdout.splitlines() == [f"1 {message}", f"1 {message}", "default"]
+    assert out.stdout.splitlines() == [f"1 {message}", f"1 {message}", "tiny"]
 
 
 def _load_example(name: str):  # type: ignore[no-untyped-def]
@@ -178,7 +178,7 @@ def test_train_baseline_example(
     )
     assert code == 0
     out = capsys.readouterr().out
-    assert "trained 1 epochs" in out and "AP" in out and "RD-BEV tiny AB/none (" in out
+    assert "trained 1 epochs" in out and "AP" in out and "RD-BEV tiny polar AB/none (" in out
     assert (
         example.main(
             [

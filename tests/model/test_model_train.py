@@ -14,7 +14,7 @@ torch = pytest.importorskip("torch")
 
 from support.model import make_dataset, small_rig  # noqa: E402
 
-from rdbev_data.config import GridSpec  # noqa: E402
+from rdbev_data.config import GridSpec, RadarConfig  # noqa: E402
 from rdbev_data.errors import LabelError, ModelError  # noqa: E402
 from rdbev_data.eval import open_predictions  # noqa: E402
 from rdbev_data.model import (  # noqa: E402
@@ -42,7 +42,9 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_tiny_model_overfits_a_few_frames() -> None:
     torch.manual_seed(0)
-    cfg = replace(model_config("tiny", n_range=32, n_doppler=16), grid=GridSpec(res_m=2.0))
+    cfg = replace(
+        model_config("tiny", radar=RadarConfig(n_range=32, n_doppler=16)), grid=GridSpec(res_m=2.0)
+    )
     model = build_model(cfg)
     g = torch.Generator().manual_seed(1)
     x = torch.randn(4, 2, 16, 32, 16, generator=g)
