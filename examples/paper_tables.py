@@ -1,8 +1,8 @@
 """Reproduce the paper's ablation tables: chirp configuration, RD structure, resolution.
 
     python examples/paper_tables.py drive.zarr --out runs/paper --epochs 50
-    python examples/paper_tables.py sim.zarr --out /tmp/paper --preset tiny --epochs 4 --device cpu \
-        --input-norm log --augment mirror      # the demo's settings
+    python examples/paper_tables.py sim.zarr --out /tmp/paper --preset tiny --epochs 10 \
+        --lr 1e-3 --augment mirror --device cpu --markdown   # the demo's settings
 
 The dataset needs labels at 0.5, 0.4 and 0.35 m (``rdbev labels DATASET --res 0.4`` ...).
 Seven runs, each trained, predicted on the val split and evaluated with
@@ -10,8 +10,10 @@ Seven runs, each trained, predicted on the val split and evaluated with
 tables.  A finished run in OUT/runs is reused and an interrupted one resumed, so rerunning
 the script only does what is missing (a run started with other settings is an error:
 choose another --out).  Prints the tables
-(Chirp configuration | AP | IoU; Variant | AP | IoU | UHR; Resolution | AP | IoU) and
-writes OUT/tables.json with every evaluation.
+(Chirp configuration | AP | IoU; Variant | AP | IoU | UHR; Resolution | AP | IoU), with
+``--markdown`` as Markdown beside the paper's numbers, and writes OUT/tables.json with
+every evaluation.  ``--lift`` picks the network (polar by default, learned = the paper's
+projection); ``--input-norm`` defaults to the lift's own.
 """
 
 from __future__ import annotations
@@ -42,6 +44,18 @@ RD_ROWS = [
     ("Range-collapsed", "ab-range-0.5"),
 ]
 RES_ROWS = [("0.5 m", "ab-full-0.5"), ("0.4 m", "ab-full-0.4"), ("0.35 m", "ab-full-0.35")]
+# The paper's tables (AP, IoU[, UHR]) for the same rows, printed beside ours with --markdown.
+PAPER: dict[str, tuple[float, ...]] = {
+    "A-only": (0.28, 0.19),
+    "B-only": (0.34, 0.23),
+    "A+B": (0.36, 0.24),
+    "Full RD": (0.36, 0.24, 0.11),
+    "Doppler-collapsed": (0.29, 0.20, 0.12),
+    "Range-collapsed": (0.08, 0.07, 0.25),
+    "0.5 m": (0.36, 0.24),
+    "0.4 m": (0.30, 0.21),
+    "0.35 m": (0.27, 0.19),
+}
 
 
 def _num(value: float | None) -> str:
@@ -77,6 +91,7 @@ def run_all(args: argparse.Namespace, names: Sequence[str]) -> dict[str, Any]:
             run_dir,
             res_m=res_m,
             preset=args.preset,
+            lift=args.lift,
             chirps=chirps,
             rd_ablation=rd_ablation,
             input_norm=args.input_norm,
@@ -124,6 +139,30 @@ def format_tables(results: dict[str, Any]) -> str:
     )
 
 
+def markdown_tables(results: dict[str, Any]) -> str:
+    """The three tables in Markdown, each row with the paper's numbers beside ours."""
+    parts = []
+    for title, rows, metrics in (
+        ("Chirp configuration (0.5 m)", CHIRP_ROWS, ("ap", "iou")),
+        ("RD structure (0.5 m)", RD_ROWS, ("ap", "iou", "uhr")),
+        ("BEV resolution", RES_ROWS, ("ap", "iou")),
+    ):
+        names = [m.upper() if m != "iou" else "IoU" for m in metrics]
+        head = ["", *names, *(f"paper {n}" for n in names)]
+        lines = [
+            f"**{title}**",
+            "",
+            "| " + " | ".join(head) + " |",
+            "|" + "---|" + "---:|" * (len(head) - 1),
+        ]
+        for label, run in rows:
+            ours = [_num(getattr(results[run], m)) for m in metrics]
+            paper = [f"{v:.2f}" for v in PAPER[label]]
+            lines.append("| " + " | ".join([label, *ours, *paper]) + " |")
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("dataset", help="dataset with labels at 0.5, 0.4 and 0.35 m")
@@ -134,7 +173,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lr", type=float, default=1e-4)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--input-norm", default="rms", choices=["rms", "frame", "log"], help="rms: the paper"
+        "--lift", default="polar", choices=["polar", "learned"], help="learned: the paper's"
+    )
+    parser.add_argument(
+        "--input-norm",
+        default=None,
+        choices=["rms", "frame", "log"],
+        help="default: the lift's own (rms, the paper's, for learned)",
     )
     parser.add_argument(
         "--augment", default="none", choices=["none", "mirror"], help="none: the paper"
@@ -142,18 +187,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     parser.add_argument("--workers", type=int, default=0)
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument("--markdown", action="store_true", help="Markdown beside the paper")
     args = parser.parse_args(argv)
     try:
         results = run_all(args, list(RUNS))
     except RdbevError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    text = format_tables(results)
+    text = markdown_tables(results) if args.markdown else format_tables(results)
     print(text)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     summary = {
-        "settings": {k: v for k, v in vars(args).items() if k != "quiet"},
+        "settings": {k: v for k, v in vars(args).items() if k not in ("quiet", "markdown")},
         "runs": {name: results[name].to_dict() for name in RUNS},
     }
     (out / "tables.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")

@@ -1,7 +1,10 @@
 """``rdbev demo``: the whole pipeline on simulated data, in one folder.
 
-simulate -> ingest -> labels (0.5 m) -> both baselines -> train the model -> predict
--> evaluate -> tables (Markdown + JSON) and figures.  Each step writes into
+simulate -> ingest -> labels (0.5 m) -> the four baselines -> train the model -> predict
+-> evaluate -> tables (Markdown + JSON) and figures.  The baselines are the paper's two
+(random prior, range energy) and two beyond the paper (delay-and-sum beamforming over the
+rx antennas, and the train split's occupied frequency per cell); the result says plainly
+which of them the model is not above.  Each step writes into
 ``OUT_DIR`` and is skipped when its output is already complete, so re-running the
 demo reuses what is done (and finishes an interrupted run).
 
@@ -22,10 +25,20 @@ from typing import Any
 
 from .config import load_rig
 from .errors import DatasetError, RdbevError
+from .model import DEFAULT_INPUT_NORM
 
-__all__ = ["DemoOptions", "DemoResult", "run_demo"]
+__all__ = ["BASELINES", "DemoOptions", "DemoResult", "run_demo"]
 
 Log = Callable[[str], None]
+
+
+# (method, beyond the paper): the baselines the demo runs, in its table's order.
+BASELINES = (
+    ("random-prior", False),
+    ("range-energy", False),
+    ("beamform", True),
+    ("cell-prior", True),
+)
 
 
 @dataclass(frozen=True)
@@ -33,15 +46,14 @@ class DemoOptions:
     """What the demo simulates and trains.  ``full`` uses the default (3.2M) model on a
     GPU when one is present; otherwise the tiny preset trains on the CPU.
 
-    ``input_norm`` "log" (the paper's per-RD-cell normalisation, each cell then scaled
-    by its log strength) and ``augment`` "mirror" (left-right mirrored samples) rather
-    than the paper's plain per-cell form without augmentation: the plain form divides
-    out every cell's strength, so only inter-antenna phase is left to tell a target from
-    noise, and the tiny model did not learn that within a few CPU minutes (val AP near
-    the random prior in our runs).  Six sequences rather than four: two val sequences
-    make the table less the luck of one scene, and four train scenes generalise better
-    (measurements in the README).  ``rdbev train --input-norm rms --augment none`` is
-    the paper's setting and the model's default."""
+    ``lift`` "polar" (the model's default: beams from the rig's steering vectors, each
+    BEV cell sampling them at its own range and azimuth); the paper's fully learned
+    projection (``lift="learned"``) lost to a delay-and-sum beamformer on these
+    simulations.  ``input_norm`` None takes the lift's own ("frame" for polar).
+    ``augment`` "mirror" (left-right mirrored samples) and ``lr`` 1e-3 rather than the
+    paper's 1e-4 without augmentation, because the demo trains for minutes on a CPU, not
+    50 epochs.  Six sequences: two val sequences make the table less the luck of one
+    scene (measurements in the README)."""
 
     sequences: int = 6
     seconds: float = 8.0
@@ -52,7 +64,8 @@ class DemoOptions:
     device: str = "cpu"
     batch_size: int = 4
     lr: float = 1e-3
-    input_norm: str = "log"
+    lift: str = "polar"
+    input_norm: str | None = None
     augment: str = "mirror"
     full: bool = False
 
@@ -64,6 +77,7 @@ class DemoResult:
     main_table: str
     band_table: str
     model_beats_baselines: bool
+    below: list[str] = field(default_factory=list)
     steps: dict[str, str] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
     figures: list[str] = field(default_factory=list)
@@ -154,7 +168,7 @@ def run_demo(
 
     def do_baselines() -> bool:
         did = False
-        for method in ("random-prior", "range-energy"):
+        for method, _ in BASELINES:
             path = preds_dir / f"{method}.zarr"
             if not _preds_complete(path):
                 run_baseline(dataset, options.res_m, method, path, split="val", overwrite=True)
@@ -184,6 +198,7 @@ def run_demo(
             run_dir,
             res_m=options.res_m,
             preset=preset,
+            lift=options.lift,
             epochs=options.epochs,
             batch_size=options.batch_size,
             lr=options.lr,
@@ -219,13 +234,14 @@ def run_demo(
     _step("predict", result, log)(do_predict)
 
     start = time.perf_counter()
-    stores = [preds_dir / "random-prior.zarr", preds_dir / "range-energy.zarr", model_preds]
+    stores = [preds_dir / f"{method}.zarr" for method, _ in BASELINES] + [model_preds]
     evals = [evaluate(dataset, store, options.res_m, "val") for store in stores]
     result.results = [e.to_dict() for e in evals]
-    result.main_table = main_table(evals, fmt="markdown", digits=3)
+    result.main_table = _mark_beyond_paper(main_table(evals, fmt="markdown", digits=3), evals)
     result.band_table = band_table(evals[-1], fmt="markdown", digits=3)
-    aps = [e.ap if e.ap is not None else float("nan") for e in evals]
-    result.model_beats_baselines = bool(aps[2] > aps[0] and aps[2] > aps[1])
+    model_ap = evals[-1].ap if evals[-1].ap is not None else float("nan")
+    result.below = [e.method for e in evals[:-1] if not (e.ap is not None and model_ap > e.ap)]
+    result.model_beats_baselines = not result.below
     figures.mkdir(exist_ok=True)
     result.figures.extend(str(p) for p in write_plots(evals, figures))
     result.figures.extend(_qualitative(dataset, model_preds, options.res_m, figures))
@@ -234,11 +250,31 @@ def run_demo(
     (out / "results.md").write_text(
         "# rdbev demo results\n\n## Main table (val, 0.5 m)\n\n"
         + result.main_table
+        + "\n\n"
+        + BEYOND_PAPER_NOTE
         + "\n\n## Bands (model)\n\n"
         + result.band_table
         + "\n"
     )
     return result
+
+
+BEYOND_PAPER_NOTE = (
+    "\\* beyond the paper: delay-and-sum (Bartlett) beamforming over the rx antennas, and "
+    "the train split's occupied frequency per cell."
+)
+
+
+def _mark_beyond_paper(table: str, evals: list[Any]) -> str:
+    """The main table with each row of a baseline beyond the paper marked ``*``."""
+    marked = {e.method for e, (_, beyond) in zip(evals, BASELINES, strict=False) if beyond}
+    lines = []
+    for line in table.splitlines():
+        for method in marked:
+            if line.startswith(f"| {method} |"):
+                line = line.replace(f"| {method} |", f"| {method} \\* |", 1)
+        lines.append(line)
+    return "\n".join(lines)
 
 
 def _same_run(history: Any, options: DemoOptions, preset: str) -> bool:
@@ -248,7 +284,8 @@ def _same_run(history: Any, options: DemoOptions, preset: str) -> bool:
         return bool(
             isinstance(history["epochs"], list)
             and model["preset"] == preset
-            and model["input_norm"] == options.input_norm
+            and model.get("lift") == options.lift
+            and model["input_norm"] == (options.input_norm or DEFAULT_INPUT_NORM[options.lift])
             and model["grid"]["res_m"] == options.res_m
             and tcfg["epochs"] == options.epochs
             and tcfg["batch_size"] == options.batch_size

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from rdbev_data.demo import DemoOptions, run_demo
+from rdbev_data.demo import BEYOND_PAPER_NOTE, DemoOptions, run_demo
 
 from .._common import reports_errors
 
@@ -38,15 +38,17 @@ def command(
     click.echo("")
     click.echo("Main table (val split, 0.5 m grid, inside M_sup):")
     click.echo(result.main_table)
+    click.echo(BEYOND_PAPER_NOTE)
     click.echo("")
     click.echo(result.band_table)
     click.echo("")
     if result.model_beats_baselines:
-        click.echo("The learned model is above both baselines in AP, as in the paper's main table.")
+        click.echo("The learned model is above every baseline in AP.")
     else:
         click.echo(
-            "NOTE: the learned model is NOT above both baselines in AP in this run; "
-            "train longer (--epochs) or simulate more data (--sequences/--seconds)."
+            "NOTE: the learned model is NOT above these baselines in AP in this run: "
+            + "; ".join(result.below)
+            + ". Train longer (--epochs) or simulate more data (--sequences/--seconds)."
         )
     click.echo(
         f"tables: {out_dir}/results.md, {out_dir}/results.json; figures: {', '.join(result.figures)}"

@@ -21,13 +21,17 @@ def test_demo_runs_and_reuses(tmp_path) -> None:
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
     assert "| Random prior |" in result.output and "Range-energy projection" in result.output
-    assert ("above both baselines" in result.output) or ("NOT above both" in result.output)
+    assert "beyond the paper" in result.output
     results = json.loads((out / "results.json").read_text())
-    assert [r["method"].split(" ")[0] for r in results["results"]] == [
-        "Random",
-        "Range-energy",
-        "RD-BEV",
-    ]
+    methods = [r["method"] for r in results["results"]]
+    assert len(methods) == 5 and methods[-1].startswith("RD-BEV")
+    if results["model_beats_baselines"]:
+        assert "above every baseline" in result.output and results["below"] == []
+    else:
+        assert "NOT above these baselines" in result.output
+        assert results["below"] and all(m in result.output for m in results["below"])
+    aps = [r["ap"] for r in results["results"]]
+    assert results["below"] == [m for m, ap in zip(methods[:-1], aps, strict=True) if ap >= aps[-1]]
     assert all(results["steps"][s] == "done" for s in ("simulate", "ingest", "labels", "train"))
     for fig in results["figures"]:
         assert Path(fig).is_file(), fig
