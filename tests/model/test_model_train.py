@@ -14,7 +14,7 @@ torch = pytest.importorskip("torch")
 
 from support.model import make_dataset, small_rig  # noqa: E402
 
-from rdbev_data.config import GridSpec, RadarConfig  # noqa: E402
+from rdbev_data.config import GridSpec, RadarConfig, RigConfig  # noqa: E402
 from rdbev_data.errors import LabelError, ModelError  # noqa: E402
 from rdbev_data.eval import open_predictions  # noqa: E402
 from rdbev_data.model import (  # noqa: E402
@@ -252,3 +252,29 @@ def test_device_and_amp_resolution() -> None:
     assert resolve_amp("auto", cpu) is None and resolve_amp("none", cpu) is None
     with pytest.raises(ModelError, match="CUDA only"):
         resolve_amp("bf16", cpu)
+
+
+def test_four_chirp_twelve_rx_rig_trains_on_a_chirp_subset(tmp_path: Path) -> None:
+    # A DRVEGRD 169-like rig (4 chirps, 12 rx): the model takes any subset of its chirps.
+    base = small_rig(n_range=24).radar
+    lam = base.wavelength_m
+    radar = replace(
+        base,
+        chirp_labels=("A", "B", "C", "D"),
+        chirp_tx=((0,), (1,), (2,), (0, 1, 2)),
+        tx_positions_m=(0.0, 0.01, 0.02),
+        n_rx=12,
+        rx_positions_m=tuple(i * lam / 2 for i in range(12)),
+    )
+    ds = make_dataset(tmp_path / "169.zarr", rig=RigConfig(radar=radar))
+    result = train(ds, tmp_path / "run", epochs=1, chirps="A,B,D", **FAST)
+    assert result.history[0]["val_ap"] is not None
+    ckpt = load_checkpoint(tmp_path / "run")
+    assert ckpt.model_config.chirp_indices == (0, 1, 3) and ckpt.model_config.n_rx == 12
+    preds = predict(tmp_path / "run", ds, out=tmp_path / "p.zarr", device="cpu", progress=False)
+    stored = open_predictions(preds)
+    assert stored.complete and stored.sequence_ids()
+    with pytest.raises(
+        ModelError, match="not a selection of the rig's chirps \\['A', 'B', 'C', 'D'\\]"
+    ):
+        train(ds, tmp_path / "run2", epochs=1, chirps="A,E", **FAST)
