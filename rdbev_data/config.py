@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,6 +36,7 @@ __all__ = [
     "SyncConfig",
     "default_rig",
     "load_rig",
+    "parse_chirps",
     "rig_from_dict",
     "rig_to_dict",
     "rig_to_toml",
@@ -324,6 +326,39 @@ class RigConfig:
     radar: RadarConfig = field(default_factory=RadarConfig)
     lidar: LidarConfig = field(default_factory=LidarConfig)
     labels: LabelConfig = field(default_factory=LabelConfig)
+
+
+def parse_chirps(spec: str | Sequence[str] | None, labels: Sequence[str]) -> tuple[int, ...]:
+    """Chirp indices (in the rig's order) of a chirp selection over the rig's ``labels``.
+
+    ``None`` selects every chirp; a string is comma-separated labels (``"A,C"``), one
+    label (``"B"``) or, when every character is a label, their concatenation (``"AB"``
+    is A+B); a sequence is the labels themselves.  Unknown or repeated labels are an
+    :class:`ConfigError` naming the rig's labels.
+    """
+    names = tuple(labels)
+    if spec is None:
+        return tuple(range(len(names)))
+    if isinstance(spec, str):
+        text = spec.strip()
+        if "," in text:
+            parts = [part.strip() for part in text.split(",")]
+        elif text in names:
+            parts = [text]
+        else:
+            parts = list(text)
+    else:
+        parts = [str(part) for part in spec]
+    known = ", ".join(names)
+    unknown = [part for part in parts if part not in names]
+    if not parts or unknown:
+        what = f"unknown label(s) {', '.join(map(repr, unknown))}" if unknown else "no label"
+        raise ConfigError(
+            f"chirps {spec!r}: {what}; pick from the rig's chirp labels {known} (e.g. A, A,B or AB)"
+        )
+    if len(set(parts)) != len(parts):
+        raise ConfigError(f"chirps {spec!r}: a label is given twice; the rig's labels are {known}")
+    return tuple(sorted(names.index(part) for part in parts))
 
 
 def default_rig() -> RigConfig:

@@ -43,7 +43,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .. import beamform as bf
-from ..config import GridSpec, RadarConfig
+from ..config import GridSpec, RadarConfig, parse_chirps
 from ..errors import ConfigError, EvalError, LabelError
 from .bands import cell_polar
 from .evaluation import open_dataset_arg, parse_res, parse_split
@@ -193,39 +193,6 @@ def range_energy_frame(cube: np.ndarray, grid: GridSpec, radar: RadarConfig) -> 
     profile = normalise_profile(range_profile(cube)[None])
     gates = range_gate_map(grid, radar, profile.shape[-1])
     return _project(profile, gates)[0]
-
-
-def parse_chirps(spec: str | Sequence[str] | None, labels: Sequence[str]) -> tuple[int, ...]:
-    """Chirp indices (in the rig's order) of a chirp selection over the rig's ``labels``.
-
-    ``None`` selects every chirp; a string is comma-separated labels (``"A,C"``), one
-    label (``"B"``) or, when every character is a label, their concatenation (``"AB"``
-    is A+B); a sequence is the labels themselves.  Unknown or repeated labels are an
-    :class:`EvalError` naming the rig's labels.
-    """
-    names = tuple(labels)
-    if spec is None:
-        return tuple(range(len(names)))
-    if isinstance(spec, str):
-        text = spec.strip()
-        if "," in text:
-            parts = [part.strip() for part in text.split(",")]
-        elif text in names:
-            parts = [text]
-        else:
-            parts = list(text)
-    else:
-        parts = [str(part) for part in spec]
-    known = ", ".join(names)
-    unknown = [part for part in parts if part not in names]
-    if not parts or unknown:
-        what = f"unknown label(s) {', '.join(map(repr, unknown))}" if unknown else "no label"
-        raise EvalError(
-            f"chirps {spec!r}: {what}; pick from the rig's chirp labels {known} (e.g. A, A,B or AB)"
-        )
-    if len(set(parts)) != len(parts):
-        raise EvalError(f"chirps {spec!r}: a label is given twice; the rig's labels are {known}")
-    return tuple(sorted(names.index(part) for part in parts))
 
 
 class _TaskSpec(NamedTuple):

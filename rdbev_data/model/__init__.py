@@ -39,7 +39,6 @@ _MODULES: dict[str, tuple[bool, tuple[str, ...]]] = {
             "TrainConfig",
             "grid_for_res",
             "model_config",
-            "parse_chirps",
         ),
     ),
     "_metrics": (False, ("StreamingAP",)),

@@ -25,8 +25,8 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..config import GridSpec, RadarConfig, format_res
-from ..errors import ModelError
+from ..config import GridSpec, RadarConfig, format_res, parse_chirps
+from ..errors import ConfigError, ModelError
 
 __all__ = [
     "AMP_MODES",
@@ -42,11 +42,10 @@ __all__ = [
     "TrainConfig",
     "grid_for_res",
     "model_config",
-    "parse_chirps",
 ]
 
 # The chirp selections of the paper's A/B waveform; any comma-separated subset of the
-# rig's chirp labels ("A,C") is accepted too (:func:`parse_chirps`).
+# rig's chirp labels ("A,C") is accepted too (:func:`rdbev_data.config.parse_chirps`).
 CHIRP_MODES = ("A", "B", "AB")
 RD_ABLATIONS = ("none", "doppler", "range")
 INPUT_NORMS = ("rms", "frame", "log")
@@ -123,31 +122,6 @@ def grid_for_res(res_m: float) -> GridSpec:
         ) from None
 
 
-def parse_chirps(chirps: str, labels: tuple[str, ...]) -> tuple[int, ...]:
-    """Indices into the rig's ``labels`` of a chirp selection.
-
-    ``chirps`` is a comma-separated list of labels (``"A,C"``), one label (``"B"``), or
-    the labels written together when each is one character (``"AB"``, the paper's A+B).
-    Raises :class:`ModelError` naming the rig's labels for an unknown or repeated one.
-    """
-    text = str(chirps).strip()
-    if "," in text:
-        names = [part.strip() for part in text.split(",")]
-    elif text in labels:
-        names = [text]
-    elif text and all(len(label) == 1 for label in labels):
-        names = list(text)
-    else:
-        names = [text]
-    unknown = [n for n in names if n not in labels]
-    if not names or unknown or len(set(names)) != len(names):
-        raise ModelError(
-            f"chirps = {chirps!r} is not a selection of the rig's chirps {list(labels)!r}; "
-            "give labels separated by commas, e.g. " + repr(",".join(labels[: min(2, len(labels))]))
-        )
-    return tuple(sorted(labels.index(n) for n in names))
-
-
 @dataclass(frozen=True)
 class RadarGeometry:
     """What the polar lift needs of the rig's radar: its pose in the LiDAR frame (x, y in
@@ -185,7 +159,8 @@ class ModelConfig:
     """Everything that fixes the network: lift, preset widths, ablations, shapes, grid.
 
     ``lift``: "polar" or "learned" (module docstring).  ``chirps``: the chirps fed to the
-    model, a selection of ``chirp_labels`` (:func:`parse_chirps`: "A", "B", "AB", "A,C");
+    model, a selection of ``chirp_labels`` (:func:`~rdbev_data.config.parse_chirps`:
+    "A", "B", "AB", "A,C");
     the learned lift zeroes the others and keeps its architecture (the paper's ablation),
     the polar lift reads only the selected ones.  ``rd_ablation``: "none", "doppler" (mean
     over Doppler broadcast back) or "range" (mean over range broadcast back).
@@ -250,7 +225,10 @@ class ModelConfig:
         _choice("lift", self.lift, LIFTS)
         _choice("rd_ablation", self.rd_ablation, RD_ABLATIONS)
         _choice("input_norm", self.input_norm, INPUT_NORMS)
-        parse_chirps(self.chirps, self.chirp_labels)
+        try:
+            parse_chirps(self.chirps, self.chirp_labels)
+        except ConfigError as exc:
+            raise ModelError(str(exc)) from None
         for name in (
             "n_rx",
             "n_range",

@@ -158,11 +158,11 @@ def test_parse_chirps() -> None:
     assert parse_chirps("BD", ("A", "B", "C", "D")) == (1, 3)
     assert parse_chirps(["up"], ("up", "down")) == (0,)
     assert parse_chirps("down", ("up", "down")) == (1,)
-    with pytest.raises(EvalError, match=r"chirps 'AC': unknown label\(s\) 'C'; .* labels A, B"):
+    with pytest.raises(ConfigError, match=r"chirps 'AC': unknown label\(s\) 'C'; .* labels A, B"):
         parse_chirps("AC", ("A", "B"))
-    with pytest.raises(EvalError, match="given twice"):
+    with pytest.raises(ConfigError, match="given twice"):
         parse_chirps("A,A", ("A", "B"))
-    with pytest.raises(EvalError, match="unknown label"):
+    with pytest.raises(ConfigError, match="unknown label"):
         parse_chirps("A,", ("A", "B"))
 
 

@@ -21,7 +21,6 @@ from rdbev_data.model import (  # noqa: E402
     count_parameters,
     model_config,
     normalize_rd,
-    parse_chirps,
 )
 
 GRID_SHAPES = {0.5: (120, 152), 0.4: (150, 190), 0.35: (172, 218)}
@@ -105,16 +104,6 @@ def test_any_chirp_subset_of_a_four_chirp_rig(lift: str) -> None:
         assert torch.equal(y, model(changed))
         changed[:, 3] *= 3
         assert not torch.equal(y, model(changed))
-
-
-def test_parse_chirps() -> None:
-    assert parse_chirps("AB", ("A", "B")) == (0, 1)
-    assert parse_chirps("B", ("A", "B")) == (1,)
-    assert parse_chirps("D, A", ("A", "B", "C", "D")) == (0, 3)
-    assert parse_chirps("fast", ("slow", "fast")) == (1,)
-    for bad in ("C", "A,A", "", "AC"):
-        with pytest.raises(ModelError, match="selection of the rig's chirps"):
-            parse_chirps(bad, ("A", "B"))
 
 
 def test_polar_mixing_starts_as_the_bartlett_beamformer() -> None:
@@ -297,7 +286,7 @@ def test_model_ignores_the_absent_chirp(lift: str, chirps: str, absent: int) -> 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"chirps": "C"}, "chirps = 'C'"),
+        ({"chirps": "C"}, "chirps 'C': unknown label"),
         ({"rd_ablation": "angle"}, "rd_ablation = 'angle'"),
         ({"input_norm": "max"}, "input_norm = 'max'"),
         ({"preset": "huge"}, "preset = 'huge'"),

@@ -275,6 +275,6 @@ def test_four_chirp_twelve_rx_rig_trains_on_a_chirp_subset(tmp_path: Path) -> No
     stored = open_predictions(preds)
     assert stored.complete and stored.sequence_ids()
     with pytest.raises(
-        ModelError, match="not a selection of the rig's chirps \\['A', 'B', 'C', 'D'\\]"
+        ModelError, match="unknown label\\(s\\) 'E'; pick from the rig's chirp labels A, B, C, D"
     ):
         train(ds, tmp_path / "run2", epochs=1, chirps="A,E", **FAST)
