@@ -104,6 +104,10 @@ class PolarLiftNet(nn.Module):
     (H, W) = ``config.grid.shape``.
     """
 
+    lift_grid: torch.Tensor
+    geometry: torch.Tensor
+    chirp_index: torch.Tensor
+
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
         if config.lift != "polar":

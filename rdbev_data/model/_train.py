@@ -141,7 +141,7 @@ def _resolve_settings(
 ) -> tuple[dict[str, Any], TrainConfig]:
     """Model settings and train config: defaults + given (fresh run) or the checkpoint's,
     which given values must match (resume)."""
-    model_defaults = {
+    model_defaults: dict[str, Any] = {
         "res_m": 0.5,
         "preset": "default",
         "lift": "polar",
@@ -152,7 +152,7 @@ def _resolve_settings(
     if resume_from is None:
         settings = {k: (v if v is not None else model_defaults[k]) for k, v in given_model.items()}
         if settings["input_norm"] is None:
-            settings["input_norm"] = DEFAULT_INPUT_NORM[settings["lift"]]
+            settings["input_norm"] = DEFAULT_INPUT_NORM[str(settings["lift"])]
         base = base_train or TrainConfig()
         overrides = {k: v for k, v in given_train.items() if v is not None}
         return settings, replace(base, **overrides)
