@@ -109,7 +109,7 @@ def predict(
     producer = {
         "kind": "model",
         # The table row: the paper's "Ours", with the preset, input and checkpoint.
-        "name": f"RD-BEV {mcfg.preset} {mcfg.lift} {mcfg.chirps}/{mcfg.rd_ablation} ({sha[:8]})",
+        "name": _row_name(mcfg, sha),
         "checkpoint_sha256": sha,
         "config": {
             "model": mcfg.to_dict(),
@@ -235,3 +235,9 @@ def _frame_probs(net: _Net, loader: Any, bar: StepProgress) -> Iterator[np.ndarr
             logits = net.model(x).float()
         yield from torch.sigmoid(logits).to(torch.float16).cpu().numpy()
         bar.advance()
+
+
+def _row_name(mcfg: ModelConfig, sha: str) -> str:
+    """``RD-BEV tiny, polar lift, chirps AB (936652b3)``; an RD ablation is named too."""
+    ablation = "" if mcfg.rd_ablation == "none" else f", RD {mcfg.rd_ablation}"
+    return f"RD-BEV {mcfg.preset}, {mcfg.lift} lift, chirps {mcfg.chirps}{ablation} ({sha[:8]})"
