@@ -5,6 +5,7 @@ rule is exactly the set of imports that break it."""
 from __future__ import annotations
 
 import ast
+import importlib
 import functools
 import re
 from pathlib import Path
@@ -104,13 +105,17 @@ def actual_graph() -> dict[str, set[str]]:
 
 def _exported(package: str) -> set[str]:
     """The ``__all__`` of ``rdbev_data.<package>``, read from its source (importing
-    every package would pull in torch, open3d and numba compilation)."""
+    every package would pull in torch, open3d and numba compilation); a package that
+    computes it (``model``, whose ``__init__`` imports nothing heavy) is imported."""
     tree = ast.parse((REPO / "rdbev_data" / package / "__init__.py").read_text("utf-8"))
     for node in tree.body:
         if isinstance(node, ast.Assign) and any(
             isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets
         ):
-            return set(ast.literal_eval(node.value))
+            try:
+                return set(ast.literal_eval(node.value))
+            except ValueError:
+                return set(importlib.import_module(f"rdbev_data.{package}").__all__)
     return set()
 
 
