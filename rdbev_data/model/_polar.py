@@ -169,7 +169,9 @@ class PolarLiftNet(nn.Module):
         batch, chirps, channels, r, d = x.shape
         beams = self.mix(x.reshape(batch * chirps, channels, r, d))
         k = c.n_azimuth
-        power = beams[:, :k].square() + beams[:, k:].square()  # (B C, K, R, D)
+        # |y_k|^2 = Re^2 + Im^2 as one sum over a view: no slice copies in the backward
+        # pass, which cost a fifth of a CPU training step on the full (K, R, D) tensor.
+        power = beams.view(batch * chirps, 2, k, r, d).square().sum(dim=1)  # (B C, K, R, D)
         feats = [
             torch.log(power.mean(dim=-1) + POWER_EPS),
             torch.log(power.amax(dim=-1) + POWER_EPS),
