@@ -52,14 +52,15 @@ class DemoOptions:
     simulations.  ``input_norm`` None takes the lift's own ("frame" for polar).
     ``augment`` "mirror" (left-right mirrored samples) and ``lr`` 1e-3 rather than the
     paper's 1e-4 without augmentation, because the demo trains for minutes on a CPU, not
-    50 epochs.  Six sequences: two val sequences make the table less the luck of one
-    scene (measurements in the README)."""
+    50 epochs; 6 epochs keep training within about 5 minutes on 2 CPU cores.  Six
+    sequences: two val sequences make the table less the luck of one scene
+    (measurements in docs/RESULTS.md)."""
 
     sequences: int = 6
     seconds: float = 8.0
     seed: int = 0
     res_m: float = 0.5
-    epochs: int = 10
+    epochs: int = 6
     preset: str = "tiny"
     device: str = "cpu"
     batch_size: int = 4

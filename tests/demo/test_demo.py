@@ -31,7 +31,8 @@ def test_demo_runs_and_reuses(tmp_path) -> None:
         assert "NOT above these baselines" in result.output
         assert results["below"] and all(m in result.output for m in results["below"])
     aps = [r["ap"] for r in results["results"]]
-    assert results["below"] == [m for m, ap in zip(methods[:-1], aps, strict=True) if ap >= aps[-1]]
+    baselines = zip(methods[:-1], aps[:-1], strict=True)
+    assert results["below"] == [m for m, ap in baselines if ap >= aps[-1]]
     assert all(results["steps"][s] == "done" for s in ("simulate", "ingest", "labels", "train"))
     for fig in results["figures"]:
         assert Path(fig).is_file(), fig
