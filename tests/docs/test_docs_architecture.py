@@ -5,8 +5,8 @@ rule is exactly the set of imports that break it."""
 from __future__ import annotations
 
 import ast
-import importlib
 import functools
+import importlib
 import re
 from pathlib import Path
 

@@ -178,7 +178,9 @@ def test_train_baseline_example(
     )
     assert code == 0
     out = capsys.readouterr().out
-    assert "trained 1 epochs" in out and "AP" in out and "RD-BEV tiny, polar lift, chirps AB (" in out
+    assert (
+        "trained 1 epochs" in out and "AP" in out and "RD-BEV tiny, polar lift, chirps AB (" in out
+    )
     assert (
         example.main(
             [
