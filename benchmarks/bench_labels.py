@@ -1,7 +1,7 @@
 """Label generation speed per LiDAR frame, as ratios to baselines measured in the same run.
 
-One real VLS-128 scan (from ``$RDBEV_TEST_DATA``, see the README's Development section;
-about 209,000 points), grid 0.35 m (172 x 218),
+Two parts.  The kernels (default): one real VLS-128 scan (from ``$RDBEV_TEST_DATA``, see
+the README's Development section; about 209,000 points), grid 0.35 m (172 x 218),
 default label config (height ground, 0.05 deg bins), reference rig (64 deg HFOV):
 
 1. memory floor: ``points.sum()``, reading the scan's bytes once;
@@ -15,6 +15,18 @@ default label config (height ground, 0.05 deg bins), reference rig (64 deg HFOV)
 Everything runs on one core (numba kernels are serial; BLAS threads are pinned to 1).
 Times are CPU time of the thread, best of several repeats (the machine is shared).  Run:
 ``python benchmarks/bench_labels.py`` (about 15 s).
+
+End to end (``--end-to-end``): what ``rdbev labels --res 0.35`` costs per frame on a
+simulated drive (``--frames`` simulated 128-beam scans, 200 by default: a 20 s drive)
+written as a dataset (cubes all zero: only the points matter here).  Wall time per
+frame of ``build_labels`` (read points, ground, ray casting, HFOV, write states and
+stats), its start and end cancelled by subtracting a run on the first 4 frames, against
+baselines in the same process: ``FrameLabeler.label`` on the same points held in
+memory (the labelling alone), reading every frame's points (``SequenceReader.points``)
+and decompressing the points' stored chunks (held in memory) once each into one buffer
+(the floor for reading them).
+``--workers 2`` also labels two such sequences with 2 processes against 1 (pool start
+cancelled the same way).  Runs are interleaved, best of ``--repeat``; about 1 min.
 """
 
 from __future__ import annotations
@@ -24,17 +36,30 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import argparse  # noqa: E402
+import shutil  # noqa: E402
 import sqlite3  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 import timeit  # noqa: E402
+from collections.abc import Callable  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import numcodecs.blosc  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rdbev_data.config import GridSpec, LabelConfig, RadarConfig  # noqa: E402
+from rdbev_data.config import (  # noqa: E402
+    GridSpec,
+    LabelConfig,
+    RadarConfig,
+    SplitConfig,
+    SyncConfig,
+    default_rig,
+)
 from rdbev_data.labels import (  # noqa: E402
     FrameLabeler,
+    build_labels,
     compose_states,
     ground_model,
     march_rays,
@@ -42,6 +67,8 @@ from rdbev_data.labels import (  # noqa: E402
     scan_points,
 )
 from rdbev_data.lidar import decode_velodyne_scan  # noqa: E402
+from rdbev_data.sim import SequenceSim  # noqa: E402
+from rdbev_data.store import DatasetWriter, open_dataset  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "labels"))
@@ -67,7 +94,7 @@ def real_scan() -> np.ndarray:
     return decode_velodyne_scan(bytes(data), int(t)).points
 
 
-def main() -> None:
+def kernels() -> None:
     points = real_scan()
     grid = GridSpec(0.35)
     radar, config = RadarConfig(), LabelConfig()
@@ -124,6 +151,182 @@ def main() -> None:
     print(f"  reference / all bins        {ref_s / full_s:8.1f} x")
     print(f"  FrameLabeler / floor        {label_s / floor_s:8.1f} x")
     print(f"  all bins / floor            {full_s / floor_s:8.1f} x")
+
+
+T0_NS = 1_700_000_000_000_000_000
+RES_M = 0.35
+
+
+def simulated_scans(n_frames: int, cache: Path | None) -> list[np.ndarray]:
+    """``n_frames`` consecutive scans of one simulated drive (float32 (N, 4) each),
+    from the ``cache`` .npz when it holds them, else simulated (and stored there)."""
+    names = [f"scan_{j:05d}" for j in range(n_frames)]
+    if cache is not None and cache.is_file():
+        with np.load(cache, allow_pickle=False) as held:
+            if all(name in held for name in names):
+                return [held[name] for name in names]
+    sim = SequenceSim(0, seconds=n_frames / 10, seed=0)
+    scans = [sim.lidar_scan(j).scan.points() for j in range(n_frames)]
+    if cache is not None:
+        np.savez(cache, **dict(zip(names, scans, strict=True)))
+    return scans
+
+
+def write_dataset(path: Path, scans: list[np.ndarray], n_sequences: int) -> Path:
+    """A dataset of ``n_sequences`` sequences holding ``scans`` (radar cubes all zero)."""
+    rig = default_rig()
+    writer = DatasetWriter(path, rig=rig, sync=SyncConfig(), split=SplitConfig(), sources=[])
+    cube = np.zeros(rig.radar.cube_shape, np.int16)
+    ids = [f"drive-{k:03d}" for k in range(n_sequences)]
+    for seq_id in ids:
+        with writer.sequence_writer(seq_id, source="sim", expected_frames=len(scans)) as seq:
+            for i, points in enumerate(scans):
+                t = T0_NS + i * 100_000_000
+                seq.append(cube, t, i, i, points, t)
+    writer.finalize(dict.fromkeys(ids, "train"), {})
+    return path
+
+
+def best_times(
+    jobs: dict[str, Callable[[], object]], repeat: int
+) -> dict[str, tuple[float, float]]:
+    """Best wall and best CPU time (of this process, all its threads) of each job over
+    ``repeat`` interleaved rounds: load changes on a shared machine then hit every job
+    alike, and CPU time leaves out the time other processes held the core."""
+    times = dict.fromkeys(jobs, (float("inf"), float("inf")))
+    for _ in range(repeat):
+        for name, job in jobs.items():
+            t, c = time.perf_counter(), time.process_time()
+            job()
+            wall, cpu = time.perf_counter() - t, time.process_time() - c
+            times[name] = (min(times[name][0], wall), min(times[name][1], cpu))
+    return times
+
+
+def point_chunks(path: Path) -> list[bytes]:
+    """The stored (blosc) chunks of every sequence's points, less their crc32c."""
+    chunks = []
+    for shard in sorted(path.glob("sequences/*/lidar/points/c/*/*")):
+        data = shard.read_bytes()
+        n_chunks = 4
+        index = np.frombuffer(data[-(16 * n_chunks + 4) : -4], "<u8").reshape(n_chunks, 2)
+        chunks += [data[o : o + n - 4] for o, n in index.tolist() if o != 2**64 - 1]
+    return chunks
+
+
+def decompress(chunks: list[bytes], out: np.ndarray) -> None:
+    """Decompress each chunk once into ``out``: the floor of reading the points."""
+    for data in chunks:
+        numcodecs.blosc.decompress(data, out)
+
+
+def read_points(path: Path) -> int:
+    dataset = open_dataset(path)
+    n = 0
+    for info in dataset.sequences():
+        reader = dataset.sequence(info.id)
+        for i in range(reader.n_frames):
+            n += reader.points(i).shape[0]
+    return n
+
+
+def loadavg() -> str:
+    return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+
+
+def end_to_end(
+    n_frames: int, workers: int, repeat: int, keep: Path | None, cache: Path | None
+) -> None:
+    load = loadavg()
+    tmp = Path(tempfile.mkdtemp(prefix="bench-labels-"))
+    try:
+        t = time.perf_counter()
+        scans = simulated_scans(n_frames, cache)
+        sim_s = time.perf_counter() - t
+        n_seq = 2 if workers > 1 else 1
+        big = write_dataset(tmp / "drive.zarr", scans, n_seq)
+        small = write_dataset(tmp / "start.zarr", scans[:4], n_seq)
+        points_n = sum(p.shape[0] for p in scans)
+        print(
+            f"{n_frames} simulated 128-beam scans ({points_n / n_frames:,.0f} points each, "
+            f"{sim_s:.0f} s to simulate or load), {n_seq} sequence(s); grid {RES_M} m; "
+            f"load average {load}"
+        )
+        labeler = FrameLabeler(GridSpec(RES_M), default_rig().radar, default_rig().labels)
+        chunks = point_chunks(big)
+        chunk_out = np.empty(262_144 * 4, np.float32)
+        build_labels(small, RES_M, overwrite=True)  # warm-up: numba kernels load
+
+        def label_alone() -> None:
+            for points in scans:
+                labeler.label(points)
+
+        jobs: dict[str, Callable[[], object]] = {
+            "label": label_alone,
+            "read": lambda: read_points(big),
+            "decompress": lambda: decompress(chunks, chunk_out),
+            "e2e": lambda: build_labels(big, RES_M, overwrite=True),
+            "e2e-start": lambda: build_labels(small, RES_M, overwrite=True),
+        }
+        if workers > 1:
+            jobs["e2e-2"] = lambda: build_labels(big, RES_M, overwrite=True, workers=workers)
+            jobs["e2e-2-start"] = lambda: build_labels(
+                small, RES_M, overwrite=True, workers=workers
+            )
+        times = best_times(jobs, repeat)
+        frames = n_seq * n_frames
+
+        def per_frame(name: str, n: int = frames) -> tuple[float, float]:
+            wall, cpu = times[name]
+            if name.startswith("e2e"):  # start and end cancelled out
+                wall, cpu = wall - times[f"{name}-start"][0], cpu - times[f"{name}-start"][1]
+            return wall / n * 1e3, cpu / n * 1e3
+
+        label = per_frame("label", n_frames)
+        read, floor = per_frame("read"), per_frame("decompress")
+        e2e = per_frame("e2e", n_seq * (n_frames - 4))
+        print("ms per frame                    wall     CPU   frames/s (wall)")
+        rows = [
+            ("labelling alone (in memory)", label),
+            ("decompress point chunks", floor),
+            ("SequenceReader.points", read),
+            ("build_labels, 1 process", e2e),
+        ]
+        for what, (wall, cpu) in rows:
+            print(f"  {what:28s} {wall:7.3f} {cpu:7.3f}   {1e3 / wall:6.0f}")
+        print(f"  (start + end of build_labels: {times['e2e-start'][0] * 1e3:.0f} ms)")
+        print("ratios (wall, CPU)")
+        print(
+            f"  read / decompress            {read[0] / floor[0]:5.2f}  {read[1] / floor[1]:5.2f}"
+        )
+        print(f"  end to end / labelling alone {e2e[0] / label[0]:5.2f}  {e2e[1] / label[1]:5.2f}")
+        if workers > 1:
+            e2e2 = per_frame("e2e-2", n_seq * (n_frames - 4))
+            print(
+                f"  build_labels, {workers} processes: {e2e2[0]:.3f} ms/frame wall, "
+                f"{1e3 / e2e2[0]:.0f} frames/s (start + end {times['e2e-2-start'][0] * 1e3:.0f} ms); "
+                f"speed-up over 1 process {e2e[0] / e2e2[0]:.2f}x"
+            )
+        print(f"load average after: {loadavg()}")
+        if keep is not None:
+            shutil.copytree(big, keep, dirs_exist_ok=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--end-to-end", action="store_true", help="build_labels on a dataset")
+    parser.add_argument("--frames", type=int, default=200)
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--keep", type=Path, help="copy the labelled dataset here")
+    parser.add_argument("--scans", type=Path, help="keep the simulated scans in this .npz")
+    args = parser.parse_args()
+    if args.end_to_end:
+        end_to_end(args.frames, args.workers, args.repeat, args.keep, args.scans)
+    else:
+        kernels()
 
 
 if __name__ == "__main__":

@@ -2,8 +2,10 @@
 
 Rows are buffered until a shard is full and then written in one call, so every shard
 is written exactly once (no read-modify-write of a partial shard) and a writer never
-holds more than one shard per array in memory.  An OS error while writing (a full
-disk) names the array's folder.
+holds more than one shard per array in memory.  Shards of local integer arrays with
+zstd chunks (label states) are encoded here rather than through zarr-python, to the
+same bytes (``_direct_write``).  An OS error while writing (a full disk) names the
+array's folder.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import numpy as np
 import zarr
 
 from ..errors import DatasetError
+from ._direct_write import shard_writer
 from ._fsops import names_path
 
 __all__ = ["ShardAppender"]
@@ -33,6 +36,10 @@ class ShardAppender:
         store = array.store_path.store
         root = getattr(store, "root", None)
         self._where = Path(root) / array.path if root is not None else Path(array.path)
+        direct = shard_writer(array)
+        self._direct = (
+            direct if direct is not None and direct.rows_per_shard == rows_per_shard else None
+        )
 
     @property
     def rows(self) -> int:
@@ -69,8 +76,7 @@ class ShardAppender:
             if self.array.shape[0] != total:
                 self.array.resize((total, *self.row_shape))
             if self._fill and self._buffer is not None:
-                self.array[self.written : total] = self._buffer[: self._fill]
-                self.written = total
+                self._store(self._buffer[: self._fill])
                 self._fill = 0
         self._buffer = None
         return total
@@ -80,5 +86,13 @@ class ShardAppender:
         with names_path(self._where):
             if end > self.array.shape[0]:
                 self.array.resize((end, *self.row_shape))
+            self._store(block)
+
+    def _store(self, block: np.ndarray) -> None:
+        """Write ``block`` at row ``written`` (a shard boundary), within the array."""
+        end = self.written + block.shape[0]
+        if self._direct is not None:
+            self._direct.write(self.written // self.rows_per_shard, block)
+        else:
             self.array[self.written : end] = block
         self.written = end

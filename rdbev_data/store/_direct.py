@@ -9,10 +9,13 @@ For arrays laid out as this package writes them (``_layout``: one frame per chun
 shards along the frame axis, shard index at the end with crc32c, inner codecs
 ``bytes -> [blosc | zstd] -> crc32c``) in a local store, :class:`FrameSource` reads
 the shard index and one chunk with ``pread``, checks both crc32c checksums and decodes
-straight into the output array.  :func:`frame_source` returns None for anything else
-(remote or wrapped stores, other codecs, chunkings or byte orders), and
-:class:`FrameArray` then reads through zarr as before.  Results are byte-identical to
-zarr's, missing chunks and shards included (tests/store/test_store_direct.py).
+straight into the output array.  :class:`RowSource` does the same for arrays of many
+rows per chunk (the LiDAR points), keeping the last decoded chunks so that reading
+frame after frame decodes each chunk once.  :func:`frame_source` and
+:func:`row_source` return None for anything else (remote or wrapped stores, other
+codecs, chunkings or byte orders), and reads then go through zarr as before.  Results
+are byte-identical to zarr's, missing chunks and shards included
+(tests/store/test_store_direct.py).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import os
 import struct
 import sys
+import threading
 from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
@@ -41,11 +45,20 @@ from zarr.storage import LocalStore
 
 from ._checked import CheckedArray, corrupt_error
 
-__all__ = ["CorruptChunkError", "FrameArray", "FrameSource", "frame_source"]
+__all__ = [
+    "CorruptChunkError",
+    "FrameArray",
+    "FrameSource",
+    "RowSource",
+    "frame_source",
+    "row_source",
+]
 
 _EMPTY = 2**64 - 1  # offset and length of a chunk the shard does not hold
 _CRC_BYTES = 4
 _INDEX_CACHE_SHARDS = 64
+_CHUNK_CACHE = 1  # decoded chunks a RowSource keeps (4 MB for points)
+_MAX_CHUNK_BYTES = 1 << 26
 _BLOSC_HEADER = struct.Struct(
     "<4BIII"
 )  # version, versionlz, flags, typesize, nbytes, blocksize, cbytes
@@ -97,7 +110,7 @@ DECODERS: dict[type, Decoder] = {BloscCodec: _blosc_into, ZstdCodec: _zstd_into}
 """Compressor codec type -> decoder of one chunk into a flat uint8 view of the output."""
 
 
-def _checked_payload(data: bytes, what: str) -> memoryview:
+def _checked_payload(data: bytes | memoryview, what: str) -> memoryview:
     """``data`` less its trailing crc32c, which must match."""
     view = memoryview(data)
     if len(view) < _CRC_BYTES:
@@ -109,8 +122,8 @@ def _checked_payload(data: bytes, what: str) -> memoryview:
     return payload
 
 
-class FrameSource:
-    """Reads frame ``i`` (one whole chunk) of one local sharded array.
+class _ShardedSource:
+    """The shard files of one local sharded array chunked along axis 0 only.
 
     Parsed shard indexes are kept per source (the last ``_INDEX_CACHE_SHARDS``), each
     with the file's identity (device, inode, size, mtime), so a shard rewritten since
@@ -123,74 +136,66 @@ class FrameSource:
         shape: tuple[int, ...],
         dtype: np.dtype[Any],
         fill_value: Any,
-        frames_per_shard: int,
+        chunk_rows: int,
+        chunks_per_shard: int,
         key_encoding: ChunkKeyEncoding,
         decoder: Decoder,
     ) -> None:
         self.folder = folder
-        self.n_frames = shape[0]
-        self.frame_shape = tuple(shape[1:])
+        self.n_rows = shape[0]
+        self.row_shape = tuple(shape[1:])
         self.dtype = dtype
         self.fill_value = fill_value
-        self.frames_per_shard = frames_per_shard
+        self.chunk_rows = chunk_rows
+        self.chunks_per_shard = chunks_per_shard
         self._key_encoding = key_encoding
         self._decoder = decoder
         self._indexes: OrderedDict[int, tuple[tuple[int, ...], list[tuple[int, int]]]] = (
             OrderedDict()
         )
 
-    def __repr__(self) -> str:
-        return f"FrameSource({str(self.folder)!r}, n_frames={self.n_frames})"
-
     def shard_path(self, shard: int) -> Path:
-        coords = (shard,) + (0,) * len(self.frame_shape)
+        coords = (shard,) + (0,) * len(self.row_shape)
         return self.folder / self._key_encoding.encode_chunk_key(coords)
 
-    def read(self, i: int, out: np.ndarray | None = None) -> np.ndarray:
-        """Frame ``i`` (0 <= i < n_frames), into ``out`` (C-contiguous, of the frame's
-        shape and dtype) when given.  Raises :class:`CorruptChunkError` for bad bytes."""
-        if not 0 <= i < self.n_frames:
-            raise IndexError(f"frame {i} out of range for {self.n_frames} frames")
-        if out is None:
-            out = np.empty(self.frame_shape, self.dtype)
-        elif (
-            out.shape != self.frame_shape
-            or out.dtype != self.dtype
-            or not out.flags.c_contiguous
-            or not out.flags.writeable
-        ):
-            raise ValueError(
-                f"out must be a writable C-contiguous {self.dtype} array of shape "
-                f"{self.frame_shape!r}, got {out.dtype} {out.shape!r}"
-            )
-        shard, k = divmod(i, self.frames_per_shard)
+    def _read_chunk(self, chunk: int, out: np.ndarray) -> tuple[int, ...] | None:
+        """Decode ``chunk`` into ``out`` (C-contiguous, of the chunk's shape); returns the
+        identity of its shard file, or None when the chunk is not stored (``out`` is
+        then the fill value).  Raises :class:`CorruptChunkError` for bad bytes."""
+        shard, k = divmod(chunk, self.chunks_per_shard)
         try:
             fd = os.open(self.shard_path(shard), os.O_RDONLY)
         except FileNotFoundError:
             out.fill(self.fill_value)
-            return out
+            return None
         try:
-            offset, nbytes = self._index(fd, shard)[k]
+            identity, index = self._index(fd, shard)
+            offset, nbytes = index[k]
             if offset == _EMPTY:
                 out.fill(self.fill_value)
-                return out
-            data = os.pread(fd, nbytes, offset)
+                return identity
+            data = self._fetch(fd, nbytes, offset)
         finally:
             os.close(fd)
         if len(data) != nbytes:
             raise CorruptChunkError(f"shard {shard} was cut while being read")
-        self._decoder(_checked_payload(data, f"chunk {i}"), out.reshape(-1).view(np.uint8))
-        return out
+        self._decoder(_checked_payload(data, f"chunk {chunk}"), out.reshape(-1).view(np.uint8))
+        return identity
 
-    def _index(self, fd: int, shard: int) -> list[tuple[int, int]]:
-        """(offset, nbytes) per chunk of the shard open as ``fd``, checked."""
+    def _fetch(self, fd: int, nbytes: int, offset: int) -> bytes | memoryview:
+        """``nbytes`` of the file ``fd`` from ``offset`` (fewer where the file ends)."""
+        return os.pread(fd, nbytes, offset)
+
+    def _index(self, fd: int, shard: int) -> tuple[tuple[int, ...], list[tuple[int, int]]]:
+        """The identity of the shard open as ``fd`` and its (offset, nbytes) per chunk,
+        checked."""
         st = os.fstat(fd)
         identity = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
         cached = self._indexes.get(shard)
         if cached is not None and cached[0] == identity:
             self._indexes.move_to_end(shard)
-            return cached[1]
-        n = self.frames_per_shard
+            return cached
+        n = self.chunks_per_shard
         index_bytes = 16 * n + _CRC_BYTES
         data_end = st.st_size - index_bytes
         if data_end < 0:
@@ -211,16 +216,139 @@ class FrameSource:
         self._indexes[shard] = (identity, entries)
         while len(self._indexes) > _INDEX_CACHE_SHARDS:
             self._indexes.popitem(last=False)
-        return entries
+        return identity, entries
+
+
+class FrameSource(_ShardedSource):
+    """Reads frame ``i`` (one whole chunk) of one local sharded array."""
+
+    def __init__(
+        self,
+        folder: Path,
+        shape: tuple[int, ...],
+        dtype: np.dtype[Any],
+        fill_value: Any,
+        frames_per_shard: int,
+        key_encoding: ChunkKeyEncoding,
+        decoder: Decoder,
+    ) -> None:
+        super().__init__(
+            folder, shape, dtype, fill_value, 1, frames_per_shard, key_encoding, decoder
+        )
+        self.n_frames = self.n_rows
+        self.frame_shape = self.row_shape
+        self.frames_per_shard = frames_per_shard
+
+    def __repr__(self) -> str:
+        return f"FrameSource({str(self.folder)!r}, n_frames={self.n_frames})"
+
+    def read(self, i: int, out: np.ndarray | None = None) -> np.ndarray:
+        """Frame ``i`` (0 <= i < n_frames), into ``out`` (C-contiguous, of the frame's
+        shape and dtype) when given.  Raises :class:`CorruptChunkError` for bad bytes."""
+        if not 0 <= i < self.n_frames:
+            raise IndexError(f"frame {i} out of range for {self.n_frames} frames")
+        if out is None:
+            out = np.empty(self.frame_shape, self.dtype)
+        elif (
+            out.shape != self.frame_shape
+            or out.dtype != self.dtype
+            or not out.flags.c_contiguous
+            or not out.flags.writeable
+        ):
+            raise ValueError(
+                f"out must be a writable C-contiguous {self.dtype} array of shape "
+                f"{self.frame_shape!r}, got {out.dtype} {out.shape!r}"
+            )
+        self._read_chunk(i, out)
+        return out
+
+
+class RowSource(_ShardedSource):
+    """Reads rows ``start:stop`` of one local sharded array of many rows per chunk
+    (the LiDAR points of all frames of a sequence, one frame a run of rows).
+
+    Through zarr-python every read decoded each chunk it touched, so reading a
+    sequence frame by frame decoded the chunk a frame boundary falls in twice, and the
+    per-call overhead came on top (``benchmarks/bench_labels.py --end-to-end``).  Here
+    the last ``_CHUNK_CACHE`` decoded chunks are kept (with their shard's identity, so
+    a rewritten shard is decoded afresh): read in order, each chunk is decoded once.
+    """
+
+    def __init__(
+        self,
+        folder: Path,
+        shape: tuple[int, ...],
+        dtype: np.dtype[Any],
+        fill_value: Any,
+        chunk_rows: int,
+        chunks_per_shard: int,
+        key_encoding: ChunkKeyEncoding,
+        decoder: Decoder,
+    ) -> None:
+        super().__init__(
+            folder, shape, dtype, fill_value, chunk_rows, chunks_per_shard, key_encoding, decoder
+        )
+        self._chunks: OrderedDict[int, tuple[tuple[int, ...] | None, np.ndarray]] = OrderedDict()
+        self._raw = bytearray()
+        self._lock = threading.Lock()  # the cache and buffers are reused across reads
+
+    def __repr__(self) -> str:
+        return f"RowSource({str(self.folder)!r}, n_rows={self.n_rows})"
+
+    def read(self, start: int, stop: int) -> np.ndarray:
+        """Rows ``start:stop`` (0 <= start <= stop <= n_rows) as a new array.  Raises
+        :class:`CorruptChunkError` for bad bytes."""
+        if not 0 <= start <= stop <= self.n_rows:
+            raise IndexError(f"rows {start}..{stop} out of range for {self.n_rows} rows")
+        out = np.empty((stop - start, *self.row_shape), self.dtype)
+        c = self.chunk_rows
+        with self._lock:
+            for chunk in range(start // c, -(-stop // c)):
+                first, last = max(start, chunk * c), min(stop, (chunk + 1) * c)
+                decoded = self._decoded(chunk)
+                out[first - start : last - start] = decoded[first - chunk * c : last - chunk * c]
+        return out
+
+    def _fetch(self, fd: int, nbytes: int, offset: int) -> memoryview:
+        # Into one reused buffer (read under the lock): no fresh buffer per chunk.
+        if len(self._raw) < nbytes:
+            self._raw = bytearray(nbytes)
+        data = memoryview(self._raw)[:nbytes]
+        return data[: os.preadv(fd, [data], offset)]
+
+    def _decoded(self, chunk: int) -> np.ndarray:
+        cached = self._chunks.get(chunk)
+        if cached is not None and cached[0] == self._identity(chunk):
+            self._chunks.move_to_end(chunk)
+            return cached[1]
+        # Decoding into the buffer of the chunk it replaces spares a fresh 4 MB
+        # allocation (and its page faults) per chunk: most of the cost beyond decoding.
+        buffer = None
+        if chunk in self._chunks:
+            buffer = self._chunks.pop(chunk)[1]
+        elif len(self._chunks) >= _CHUNK_CACHE:
+            buffer = self._chunks.popitem(last=False)[1][1]
+        if buffer is None:
+            buffer = np.empty((self.chunk_rows, *self.row_shape), self.dtype)
+        self._chunks[chunk] = (self._read_chunk(chunk, buffer), buffer)
+        return buffer
+
+    def _identity(self, chunk: int) -> tuple[int, ...] | None:
+        try:
+            st = os.stat(self.shard_path(chunk // self.chunks_per_shard))
+        except FileNotFoundError:
+            return None
+        return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
 
 
 def _endian_ok(codec: BytesCodec, dtype: np.dtype[Any]) -> bool:
     return codec.endian == Endian.little or (codec.endian is None and dtype.itemsize == 1)
 
 
-def frame_source(array: zarr.Array) -> FrameSource | None:
-    """A :class:`FrameSource` for ``array`` when it is local and laid out as this
-    package writes it; None otherwise (read it through zarr)."""
+def _layout_of(array: zarr.Array) -> tuple[Any, ...] | None:
+    """(folder, shape, dtype, fill value, rows per chunk, chunks per shard, chunk key
+    encoding, decoder) of a local array sharded and chunked along axis 0 only, with
+    the codecs this package writes; None for anything else."""
     store = array.store_path.store
     meta = array.metadata
     if type(store) is not LocalStore or not isinstance(meta, ArrayV3Metadata):
@@ -241,8 +369,11 @@ def frame_source(array: zarr.Array) -> FrameSource | None:
         return None
     sharding = meta.codecs[0]
     index_codecs, inner = sharding.index_codecs, sharding.codecs
+    chunk_rows = int(sharding.chunk_shape[0])
     if (
-        tuple(sharding.chunk_shape) != (1, *shape[1:])
+        tuple(sharding.chunk_shape[1:]) != shape[1:]
+        or chunk_rows < 1
+        or grid.chunk_shape[0] % chunk_rows
         or sharding.index_location != ShardingCodecIndexLocation.end
         or len(index_codecs) != 2
         or not isinstance(index_codecs[0], BytesCodec)
@@ -257,15 +388,37 @@ def frame_source(array: zarr.Array) -> FrameSource | None:
     decoder = _copy_into if len(inner) == 2 else DECODERS.get(type(inner[1]))
     if decoder is None:
         return None
-    return FrameSource(
+    return (
         Path(store.root) / array.store_path.path,
         shape,
         dtype,
         meta.fill_value,
-        int(grid.chunk_shape[0]),
+        chunk_rows,
+        int(grid.chunk_shape[0]) // chunk_rows,
         meta.chunk_key_encoding,
         decoder,
     )
+
+
+def frame_source(array: zarr.Array) -> FrameSource | None:
+    """A :class:`FrameSource` for ``array`` when it is local, one frame per chunk and
+    laid out as this package writes it; None otherwise (read it through zarr)."""
+    layout = _layout_of(array)
+    if layout is None or layout[4] != 1:
+        return None
+    folder, shape, dtype, fill_value, _, per_shard, key_encoding, decoder = layout
+    return FrameSource(folder, shape, dtype, fill_value, per_shard, key_encoding, decoder)
+
+
+def row_source(array: zarr.Array) -> RowSource | None:
+    """A :class:`RowSource` for ``array`` when it is local, 2-D and laid out as this
+    package writes it; None otherwise (read it through zarr)."""
+    layout = _layout_of(array)
+    if layout is None or len(layout[1]) != 2:
+        return None
+    if layout[4] * layout[1][1] * layout[2].itemsize > _MAX_CHUNK_BYTES:
+        return None  # a hostile chunk size must not make the cache allocate it
+    return RowSource(*layout)
 
 
 class FrameArray(CheckedArray):

@@ -26,7 +26,7 @@ import zarr
 from ..config import RigConfig, rig_from_dict
 from ..errors import ConfigError, DatasetError, LabelError
 from ._checked import CheckedArray, corrupt_error, get_array
-from ._direct import FrameArray, FrameSource, frame_source
+from ._direct import FrameArray, FrameSource, RowSource, frame_source, row_source
 from ._index import index_problems, read_index
 from ._layout import (
     EXTRA,
@@ -191,6 +191,7 @@ class SequenceReader:
         self._pid = -1
         self._arrays: dict[str, zarr.Array] = {}
         self._sources: dict[str, FrameSource | None] = {}
+        self._points_source: RowSource | None | bool = False  # False: not looked up yet
 
     def __repr__(self) -> str:
         return f"SequenceReader({self.id!r}, split={self.split!r}, n_frames={self.n_frames})"
@@ -198,6 +199,7 @@ class SequenceReader:
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_pid"], state["_arrays"], state["_sources"] = -1, {}, {}
+        state["_points_source"] = False
         return state
 
     @property
@@ -207,6 +209,7 @@ class SequenceReader:
     def _node(self, rel: str) -> Any:
         if self._pid != os.getpid():
             self._pid, self._arrays, self._sources = os.getpid(), {}, {}
+            self._points_source = False
         try:
             return self._handle.root()[f"{self.path}/{rel}" if rel else self.path]
         except KeyError:
@@ -314,12 +317,20 @@ class SequenceReader:
         return FrameArray(array, self._handle.location, f"{self.path}/{rel}", self._sources[rel])
 
     def points(self, i: int) -> np.ndarray:
-        """float32 (N, 4) x, y, z, intensity of LiDAR frame ``i``."""
+        """float32 (N, 4) x, y, z, intensity of LiDAR frame ``i``.  In a local dataset
+        the points are read directly (``_direct.RowSource``): reading frame after frame
+        decodes each stored chunk once."""
         i = self._frame(i)
         start, stop = int(self.lidar_offsets[i]), int(self.lidar_offsets[i + 1])
+        array = self.array("lidar/points")
+        if self._points_source is False:
+            self._points_source = row_source(array)
+        source = self._points_source
         try:
-            return np.asarray(self.array("lidar/points")[start:stop])
-        except (ValueError, RuntimeError) as exc:
+            if isinstance(source, RowSource):
+                return source.read(start, stop)
+            return np.asarray(array[start:stop])
+        except (ValueError, RuntimeError) as exc:  # CorruptChunkError is a ValueError
             raise corrupt_error(
                 self._handle.location, f"{self.path}/lidar/points", f"frame {i}", exc
             ) from None

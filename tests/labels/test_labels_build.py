@@ -9,12 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
+from reference import ref_label_frame
 from support.labels import SEQUENCES, SOURCES
 
 from rdbev_data import __version__
 from rdbev_data.config import GridSpec, LabelConfig, RigConfig, SplitConfig, SyncConfig
 from rdbev_data.errors import ConfigError, DatasetNotFoundError, LabelError
-from rdbev_data.labels import LABEL_ALGORITHM, FrameLabeler, build_labels
+from rdbev_data.labels import LABEL_ALGORITHM, FrameLabeler, build_labels, hfov_mask
+from rdbev_data.sim import SequenceSim
 from rdbev_data.store import DatasetWriter, _fsops, _labels_io, open_dataset, write_labels
 
 MakeDataset = Callable[..., Path]
@@ -201,6 +203,42 @@ def test_workers_give_the_same_labels_as_a_serial_run(labels_dataset: MakeDatase
         np.testing.assert_array_equal(states, _labels(parallel, "0.5")[seq_id])
     strip = [{k: v for k, v in s.to_dict().items() if k != "seconds"} for s in a.sequences]
     assert strip == [{k: v for k, v in s.to_dict().items() if k != "seconds"} for s in b.sequences]
+
+
+@pytest.mark.slow
+def test_labels_of_a_simulated_drive_equal_the_reference(tmp_path: Path) -> None:
+    """End to end (points read past zarr-python, label shards written past it), a
+    simulated drive's stored states and counts equal the numpy reference's on the
+    points as zarr-python reads them: the labels are the same as before those paths."""
+    sim = SequenceSim(0, seconds=0.3, seed=3)
+    scans = [sim.lidar_scan(j).scan.points() for j in range(sim.n_lidar)]
+    assert sum(map(len, scans)) > 262_144 + len(scans[-1])  # a frame spans two chunks
+    path = tmp_path / "sim.zarr"
+    writer = DatasetWriter(path, rig=sim.rig, sync=SyncConfig(), split=SplitConfig(), sources=[])
+    with writer.sequence_writer("drive", source="sim") as seq:
+        for i, points in enumerate(scans):
+            t = 10**9 + i * 10**8
+            seq.append(np.zeros(sim.rig.radar.cube_shape, np.int16), t, i, i, points, t)
+    writer.finalize({"drive": "train"}, {})
+    report = build_labels(path, 0.35)
+
+    folder = path / "sequences" / "drive"
+    stored_points = zarr.open_array(folder / "lidar" / "points", mode="r")[:]
+    offsets = zarr.open_array(folder / "lidar" / "offsets", mode="r")[:]
+    states = zarr.open_array(folder / "labels" / "0.35" / "state", mode="r")[:]
+    grid, config = GridSpec(0.35), sim.rig.labels
+    hfov = hfov_mask(grid, sim.rig.radar)
+    reader = open_dataset(path).sequence("drive")
+    for i in range(len(scans)):
+        points = stored_points[offsets[i] : offsets[i + 1]]
+        assert reader.points(i).tobytes() == points.tobytes() == scans[i].tobytes()
+        want = ref_label_frame(points, grid, hfov, config)["states"]
+        assert states[i].tobytes() == want.tobytes(), f"frame {i}"
+    cells = np.bincount(states.ravel(), minlength=4)
+    assert report.sequences[0].cells == dict(
+        zip(("outside", "unknown", "free", "occupied"), cells.tolist(), strict=True)
+    )
+    assert report.sequences[0].points == sum(map(len, scans))
 
 
 def test_errors(labels_dataset: MakeDataset, tmp_path: Path) -> None:

@@ -20,8 +20,18 @@ from zarr.codecs import BytesCodec, Crc32cCodec, GzipCodec, ShardingCodec
 from zarr.storage import LocalStore, MemoryStore
 
 from rdbev_data.store import DatasetCorruptError, open_dataset
-from rdbev_data.store._direct import CorruptChunkError, FrameArray, FrameSource, frame_source
+from rdbev_data.store._appender import ShardAppender
+from rdbev_data.store._direct import (
+    CorruptChunkError,
+    FrameArray,
+    FrameSource,
+    RowSource,
+    frame_source,
+    row_source,
+)
+from rdbev_data.store._direct_write import ShardWriter, shard_writer
 from rdbev_data.store._layout import LABEL_ARRAY, SEQUENCE_ARRAYS, ArrayLayout
+from rdbev_data.store._writer import create_array
 
 CUBE = SEQUENCE_ARRAYS["radar/cube"]  # int16, blosc lz4 bitshuffle, 16 frames per shard
 CUBE_ROW = (2, 3, 5, 4, 2)
@@ -212,6 +222,179 @@ def test_other_layouts_and_stores_fall_back_to_zarr(tmp_path: Path) -> None:
     )
 
 
+# -- row ranges (points) -------------------------------------------------------------------------
+
+POINT_CODECS = SEQUENCE_ARRAYS["lidar/points"].serializer((4,)).codecs  # bytes, blosc, crc32c
+
+
+def write_rows(
+    folder: Path, rows: np.ndarray, chunk_rows: int = 5, per_shard: int = 4
+) -> zarr.Array:
+    """``rows`` float32 (n, 4) with the points' codecs, in chunks of ``chunk_rows`` rows
+    (small, so that a test crosses chunk and shard boundaries); chunks equal to the
+    fill value (0) are not stored."""
+    array = zarr.create_array(
+        LocalStore(folder),
+        shape=rows.shape,
+        dtype="float32",
+        chunks=(chunk_rows * per_shard, 4),
+        serializer=ShardingCodec(
+            chunk_shape=(chunk_rows, 4),
+            codecs=POINT_CODECS,
+            index_codecs=[BytesCodec(), Crc32cCodec()],
+        ),
+        compressors=None,
+        filters=None,
+        fill_value=0,
+    )
+    array[:] = rows
+    return zarr.open_array(LocalStore(folder, read_only=True), mode="r")
+
+
+def random_rows(rng: np.random.Generator, n: int, zero_chunks: list[int], chunk_rows: int = 5):
+    rows = rng.normal(size=(n, 4)).astype(np.float32)
+    for c in zero_chunks:
+        rows[c * chunk_rows : (c + 1) * chunk_rows] = 0
+    return rows
+
+
+def test_the_points_layout_is_read_directly(tmp_path: Path) -> None:
+    rows = random_rows(np.random.default_rng(4), 300, zero_chunks=[])
+    array = write_array(tmp_path / "p.zarr", SEQUENCE_ARRAYS["lidar/points"], rows)
+    source = row_source(array)
+    assert isinstance(source, RowSource) and source.chunk_rows == 262_144
+    assert source.read(17, 290).tobytes() == rows[17:290].tobytes()
+
+
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    n=st.integers(1, 90),
+    cuts=st.lists(st.integers(0, 90), max_size=12),
+    zero_chunks=st.lists(st.integers(0, 17), max_size=5),
+    seed=st.integers(0, 2**16),
+)
+def test_row_ranges_equal_zarr_property(
+    tmp_path: Path, n: int, cuts: list[int], zero_chunks: list[int], seed: int
+) -> None:
+    folder = tmp_path / f"r{seed}-{n}-{len(cuts)}.zarr"
+    shutil.rmtree(folder, ignore_errors=True)
+    rows = random_rows(np.random.default_rng(seed), n, zero_chunks)
+    array = write_rows(folder, rows)
+    source = row_source(array)
+    assert isinstance(source, RowSource)
+    edges = sorted({0, n, *(min(c, n) for c in cuts)})
+    for start, stop in zip(edges[:-1], edges[1:], strict=True):  # frame after frame
+        assert source.read(start, stop).tobytes() == array[start:stop].tobytes()
+    for start, stop in zip(edges[::-1][1:], edges[::-1][:-1], strict=True):  # and backwards
+        assert source.read(start, stop).tobytes() == rows[start:stop].tobytes()
+    assert source.read(n, n).shape == (0, 4)
+
+
+def test_reading_frame_after_frame_decodes_each_chunk_once(tmp_path: Path) -> None:
+    rows = random_rows(np.random.default_rng(5), 83, zero_chunks=[])
+    source = row_source(write_rows(tmp_path / "a.zarr", rows))
+    assert source is not None
+    decoded: list[int] = []
+    decode = source._decoder
+
+    def counting(data: memoryview, out: np.ndarray) -> None:
+        decoded.append(len(data))
+        decode(data, out)
+
+    source._decoder = counting
+    edges = [0, 3, 7, 7, 12, 26, 31, 50, 83]  # frames within, across and over chunks
+    got = np.concatenate([source.read(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)])
+    assert got.tobytes() == rows.tobytes()
+    assert len(decoded) == 17  # ceil(83 / 5)
+    with pytest.raises(IndexError, match="rows 80..84 out of range for 83 rows"):
+        source.read(80, 84)
+
+
+def test_a_rewritten_points_shard_is_decoded_afresh(tmp_path: Path) -> None:
+    rows = random_rows(np.random.default_rng(6), 40, zero_chunks=[])
+    array = write_rows(tmp_path / "a.zarr", rows)
+    source = row_source(array)
+    assert source is not None
+    assert np.array_equal(source.read(0, 12), rows[:12])
+    writable = zarr.open_array(array.store_path.store.root, mode="r+")
+    changed = rows.copy()
+    changed[:20] += 1
+    changed[5:10] = 0  # a chunk no longer stored
+    writable[:] = changed
+    assert np.array_equal(source.read(0, 12), changed[:12])
+
+
+def test_row_source_errors_and_fallbacks(tmp_path: Path) -> None:
+    rows = random_rows(np.random.default_rng(7), 30, zero_chunks=[])
+    array = write_rows(tmp_path / "a.zarr", rows)
+    source = row_source(array)
+    assert source is not None
+    shard = source.shard_path(0)
+    flip_byte_in_chunk(shard, chunk=2, chunks_per_shard=4)
+    assert np.array_equal(source.read(0, 10), rows[:10])
+    with pytest.raises(CorruptChunkError, match="chunk 2: crc32c checksum mismatch"):
+        source.read(8, 12)
+    assert row_source(_layout_variant(tmp_path, "f.zarr")) is None  # 3-D: frames, not rows
+    memory = zarr.create_array(
+        MemoryStore(), shape=(8, 4), dtype="float32", chunks=(20, 4),
+        serializer=ShardingCodec(chunk_shape=(5, 4), codecs=POINT_CODECS), compressors=None,
+        filters=None,
+    )  # fmt: skip
+    assert row_source(memory) is None
+
+
+# -- shard writes --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [64 * 3 + 9, 64, 5])
+def test_label_shards_are_written_as_zarr_writes_them(tmp_path: Path, n: int) -> None:
+    rng = np.random.default_rng(n)
+    empty = list(rng.random(n) < 0.2)
+    if n > 64:
+        empty[64:128] = [True] * 64  # a shard of chunks equal to the fill value: no file
+    frames = random_frames(rng, LABEL_ARRAY, LABEL_ROW, empty, 0)
+    write_array(tmp_path / "zarr.zarr", LABEL_ARRAY, frames)
+    group = zarr.open_group(LocalStore(tmp_path / "direct.zarr"), mode="w", zarr_format=3)
+    array = create_array(group, LABEL_ARRAY, n, LABEL_ROW)
+    appender = ShardAppender(array, 64)
+    assert isinstance(appender._direct, ShardWriter)
+    for k in range(0, n, 10):  # appended in pieces, as write_labels does frame by frame
+        appender.extend(frames[k : k + 10])
+    assert appender.close() == n
+
+    def shards(folder: Path) -> dict[str, bytes]:
+        return {
+            p.relative_to(folder).as_posix(): p.read_bytes()
+            for p in folder.rglob("c/**/*")
+            if p.is_file()
+        }
+
+    want, got = shards(tmp_path / "zarr.zarr"), shards(tmp_path / "direct.zarr" / LABEL_ARRAY.path)
+    assert sorted(got) == sorted(want) and got == want
+    assert np.array_equal(zarr.open_array(tmp_path / "direct.zarr" / LABEL_ARRAY.path)[:], frames)
+
+
+def test_other_arrays_are_written_through_zarr(tmp_path: Path) -> None:
+    group = zarr.open_group(LocalStore(tmp_path / "a.zarr"), mode="w", zarr_format=3)
+    cube = create_array(group, CUBE, 3, CUBE_ROW)
+    assert shard_writer(cube) is None  # blosc
+    points = create_array(group, SEQUENCE_ARRAYS["lidar/points"], 0, (4,))
+    assert shard_writer(points) is None
+    times = create_array(group, SEQUENCE_ARRAYS["radar/time_ns"], 3, ())
+    assert shard_writer(times) is None  # one value per frame, not frames of rows
+    memory = zarr.create_array(
+        MemoryStore(), shape=(4, 6, 7), dtype="uint8", chunks=(64, 6, 7),
+        serializer=LABEL_ARRAY.serializer((6, 7)), compressors=None, filters=None,
+    )  # fmt: skip
+    assert shard_writer(memory) is None
+    writer = shard_writer(create_array(group, LABEL_ARRAY, 3, LABEL_ROW))
+    assert writer is not None
+    with pytest.raises(ValueError, match=r"a shard takes 1..64 rows of uint8 \(6, 7\)"):
+        writer.write(0, np.zeros((65, *LABEL_ROW), np.uint8))
+
+
 # -- corrupt bytes ---------------------------------------------------------------------------------
 
 
@@ -355,6 +538,16 @@ def test_reader_reads_cubes_and_labels_directly(good_dataset: Path) -> None:
         assert reader.cube(i).tobytes() == all_cubes[i].tobytes()
         assert labels[i].tobytes() == all_labels[i].tobytes()
     assert reader.cube(-1).tobytes() == all_cubes[-1].tobytes()
+
+
+def test_reader_reads_points_directly(good_dataset: Path) -> None:
+    reader = open_dataset(good_dataset).sequence("drive-0000")
+    stored = reader.array("lidar/points")[:]
+    offsets = reader.lidar_offsets
+    for i in [*range(reader.n_frames), 3, 0]:
+        got = reader.points(i)
+        assert got.tobytes() == stored[offsets[i] : offsets[i + 1]].tobytes()
+    assert isinstance(reader._points_source, RowSource)
 
 
 def test_reader_names_the_corrupt_label_frame(dataset_copy: Callable[[], Path]) -> None:
