@@ -26,7 +26,7 @@ from rdbev_data.radar import (
 )
 from rdbev_data.records import CubeFrame, DatagramBatch
 
-TARGET_DPS = 200_000
+TARGET_DPS = 500_000
 
 
 def build(n_frames: int) -> tuple[list[bytes], list[CubeFrame]]:
@@ -110,6 +110,10 @@ def main() -> None:
     assert len(out) == args.frames and all(
         np.array_equal(a.cube, b.cube) for a, b in zip(out, frames, strict=True)
     )
+    # Dropped before timing, as a streaming ingest drops cubes once written: 32 MB of
+    # cubes held here made every cube of the timed runs fresh memory (page faults),
+    # which halved the assembler's measured speed.
+    del out
 
     subset = datagrams[: min(n, 2 * 1146)]
     jobs = {
@@ -119,35 +123,52 @@ def main() -> None:
         "slices": lambda: [bytes(d) for d in datagrams],
         "naive": lambda: naive_assemble(subset),
     }
-    # interleaved repeats, best of each: load changes on a shared machine hit all alike
-    times = {name: float("inf") for name in jobs}
+    # interleaved repeats, best of each: load changes on a shared machine hit all alike;
+    # wall time and the CPU time of this thread (which leaves out the time other
+    # processes held the core: the figure to compare on a busy machine)
+    wall = {name: float("inf") for name in jobs}
+    cpu = dict(wall)
+    load = _loadavg()
     for _ in range(args.repeat):
         for name, job in jobs.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             job()
-            times[name] = min(times[name], time.perf_counter() - t0)
-    t_asm, t_scan, t_memcpy, t_slices = (times[k] for k in ("assemble", "scan", "memcpy", "slices"))
-    t_naive = times["naive"] * n / len(subset)
+            cpu[name] = min(cpu[name], time.thread_time() - c0)
+            wall[name] = min(wall[name], time.perf_counter() - t0)
+    print(f"load average {load} before, {_loadavg()} after")
+    for label, times in (("wall", wall), ("CPU", cpu)):
+        t_asm, t_scan, t_memcpy, t_slices = (
+            times[k] for k in ("assemble", "scan", "memcpy", "slices")
+        )
+        t_naive = times["naive"] * n / len(subset)
+        rate = n / t_asm
+        print(f"{label} time")
+        print(
+            f"  CubeAssembler.feed+flush : {rate:12,.0f} datagrams/s  "
+            f"{nbytes / t_asm / 1e6:7.0f} MB/s  ({t_asm * 1e3 / args.frames:.2f} ms/frame)"
+        )
+        print(f"  scan_headers (count only): {n / t_scan:12,.0f} datagrams/s")
+        print(
+            f"  baseline numpy memcpy    : {n / t_memcpy:12,.0f} datagrams/s  -> assembly "
+            f"takes {t_asm / t_memcpy:5.1f}x a memcpy"
+        )
+        print(
+            f"  baseline bytes() per dg  : {n / t_slices:12,.0f} datagrams/s  -> assembly "
+            f"takes {t_asm / t_slices:5.1f}x"
+        )
+        print(
+            f"  baseline naive Python    : {n / t_naive:12,.0f} datagrams/s  -> assembly is   "
+            f"{t_naive / t_asm:5.1f}x faster"
+        )
+        print(
+            f"  target {TARGET_DPS:,} datagrams/s per core: "
+            f"{'met' if rate >= TARGET_DPS else 'NOT met'} ({rate / TARGET_DPS:.2f}x)"
+        )
 
-    rate = n / t_asm
-    print(
-        f"CubeAssembler.feed+flush : {rate:12,.0f} datagrams/s  {nbytes / t_asm / 1e6:7.0f} MB/s  "
-        f"({t_asm * 1e3 / args.frames:.2f} ms/frame)"
-    )
-    print(f"scan_headers (count only): {n / t_scan:12,.0f} datagrams/s")
-    print(
-        f"baseline numpy memcpy    : {n / t_memcpy:12,.0f} datagrams/s  -> assembly takes {t_asm / t_memcpy:5.1f}x a memcpy"
-    )
-    print(
-        f"baseline bytes() per dg  : {n / t_slices:12,.0f} datagrams/s  -> assembly takes {t_asm / t_slices:5.1f}x"
-    )
-    print(
-        f"baseline naive Python    : {n / t_naive:12,.0f} datagrams/s  -> assembly is   {t_naive / t_asm:5.1f}x faster"
-    )
-    print(
-        f"target {TARGET_DPS:,} datagrams/s per core: {'met' if rate >= TARGET_DPS else 'NOT met'} "
-        f"({rate / TARGET_DPS:.2f}x)"
-    )
+
+def _loadavg() -> str:
+    with open("/proc/loadavg") as fh:
+        return " ".join(fh.read().split()[:3])
 
 
 if __name__ == "__main__":

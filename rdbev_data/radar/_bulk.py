@@ -1,8 +1,8 @@
 """Bulk parsing of a :class:`~rdbev_data.records.DatagramBatch`: every header field of
 every datagram as numpy arrays, without a Python object per datagram.
 
-Header bytes are gathered into small (n, k) matrices with vectorised indexing; the
-header CRCs are computed in one numba kernel (:func:`._crc.crc16_batch`).
+One numba loop over the datagrams reads and checks every header, header CRC included
+(``_parse_kernel``; its numpy formulation is the reference in ``tests/radar``).
 """
 
 from __future__ import annotations
@@ -11,11 +11,12 @@ import enum
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..errors import DecodeError
 from ..records import DatagramBatch
-from ._crc import crc16_batch
+from ._crc import CRC16_TABLE
 from ._headers import (
     DEBUG_HEADER_SIZE,
     MIN_TRANSPORT_HEADER,
@@ -33,9 +34,6 @@ __all__ = [
     "make_datagram_batch",
     "parse_datagrams",
 ]
-
-_FIXED = 12  # start byte .. flags (10) + the message counter, when present (2)
-_PEEK = 5  # payload bytes read for every datagram: a debug header's frame counter and flags
 
 
 class BadReason(enum.IntEnum):
@@ -80,29 +78,130 @@ class ParsedDatagrams:
         return int(self.reason.shape[0])
 
 
-def _gather(data: np.ndarray, starts: np.ndarray, lengths: np.ndarray, k: int) -> np.ndarray:
-    """uint8 (n, k): the first k bytes of each range ``data[starts[i]:][:lengths[i]]``,
-    0 past its end.  Rows are copied from a sliding-window view (no index matrix)."""
-    n = starts.size
-    if data.size < k:
-        data = np.concatenate([data, np.zeros(k - data.size, dtype=np.uint8)])
-    windows = np.lib.stride_tricks.sliding_window_view(data, k)
-    out = windows[np.clip(starts, 0, data.size - k)]
-    short = np.flatnonzero(lengths < k)
-    if short.size:
-        cols = np.arange(k)
-        rows = np.minimum(starts[short, None] + cols, data.size - 1)
-        out[short] = np.where(cols < lengths[short, None], data[rows], 0)
-    return out if n else np.zeros((0, k), dtype=np.uint8)
+_MESSAGE_COUNTER = int(TransportFlag.MESSAGE_COUNTER)
+_CLIENT_ID = int(TransportFlag.CLIENT_ID)
+_DATA_ID = int(TransportFlag.DATA_ID)
+_SEGMENTATION = int(TransportFlag.SEGMENTATION)
+_APP_DEBUG = int(AppProtocol.DEBUG)
+_APP_PORT = int(AppProtocol.PORT_DATA)
+_FLAG_START = int(DebugFlag.START)
+_FLAG_FOOTER = int(DebugFlag.FOOTER)
+_R_START, _R_HEADER_LENGTH, _R_LENGTH, _R_CRC = 1, 2, 3, 4  # BadReason, checked below
+_R_DEBUG, _R_PORT = 5, 6
+assert (BadReason.START_BYTE, BadReason.HEADER_LENGTH, BadReason.LENGTH, BadReason.CRC) == (
+    _R_START,
+    _R_HEADER_LENGTH,
+    _R_LENGTH,
+    _R_CRC,
+) and (BadReason.DEBUG_HEADER, BadReason.PORT_HEADER) == (_R_DEBUG, _R_PORT)
 
 
-def _be(cols: np.ndarray) -> np.ndarray:
-    """Big-endian unsigned integer from uint8 byte columns (n, w) -> int64 (n,)."""
-    value = np.zeros(cols.shape[0], dtype=np.int64)
-    for j in range(cols.shape[1]):
-        value <<= 8
-        value |= cols[:, j]
+@numba.njit(cache=True, inline="always")
+def _byte(data: np.ndarray, start: int, length: int, k: int) -> int:
+    """Byte ``k`` of the range ``data[start:][:length]``, 0 past its end."""
+    return int(data[start + k]) if k < length else 0
+
+
+@numba.njit(cache=True, inline="always")
+def _be_at(data: np.ndarray, start: int, length: int, k: int, width: int) -> int:
+    """Big-endian unsigned integer of bytes ``k .. k + width`` of the range (0 past its end)."""
+    value = 0
+    for j in range(k, k + width):
+        value = (value << 8) | _byte(data, start, length, j)
     return value
+
+
+@numba.njit(cache=True, nogil=True)
+def _parse_kernel(
+    data: np.ndarray, starts: np.ndarray, lengths: np.ndarray, table: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """The fields of :class:`ParsedDatagrams` (less ``length``), one datagram at a time.
+
+    One loop instead of some fifty numpy passes over the batch (each allocating
+    arrays), which took a third of the assembler's time; the same definitions, checked
+    against the numpy formulation in ``tests/radar``.  ``table``: the CRC-16 table.
+    """
+    n = starts.shape[0]
+    reason = np.zeros(n, np.int8)
+    app_protocol = np.empty(n, np.int64)
+    flags_out = np.empty(n, np.int64)
+    payload_start = np.empty(n, np.int64)
+    payload_length = np.empty(n, np.int64)
+    message_counter = np.full(n, -1, np.int64)
+    frame_counter = np.full(n, -1, np.int64)
+    debug_flags = np.full(n, -1, np.int64)
+    port_id = np.full(n, -1, np.int64)
+    segmented = np.zeros(n, np.bool_)
+    for i in range(n):
+        s, size = starts[i], lengths[i]
+        h = _byte(data, s, size, 2)
+        length = _be_at(data, s, size, 3, 2)
+        app = _byte(data, s, size, 5)
+        flags = _be_at(data, s, size, 6, 4)
+        flags_out[i] = flags
+        payload_start[i] = s + h
+        payload_length[i] = length
+        app_protocol[i] = app if size >= 6 else -1
+        expected_h = (
+            MIN_TRANSPORT_HEADER
+            + 2 * ((flags & _MESSAGE_COUNTER) != 0)
+            + 4 * ((flags & _CLIENT_ID) != 0)
+            + 2 * ((flags & _DATA_ID) != 0)
+            + 2 * ((flags & _SEGMENTATION) != 0)
+        )
+        if size >= 1 and _byte(data, s, size, 0) != START_BYTE:
+            reason[i] = _R_START
+            continue
+        if size < MIN_TRANSPORT_HEADER:
+            reason[i] = _R_LENGTH
+            continue
+        if h != expected_h:
+            reason[i] = _R_HEADER_LENGTH
+            continue
+        if size < h + length:
+            reason[i] = _R_LENGTH
+            continue
+        crc = 0xFFFF
+        for j in range(s, s + h - 2):
+            crc = ((crc << 8) & 0xFFFF) ^ int(table[((crc >> 8) ^ int(data[j])) & 0xFF])
+        if (int(data[s + h - 2]) << 8 | int(data[s + h - 1])) != crc:
+            reason[i] = _R_CRC
+            continue
+        if flags & _MESSAGE_COUNTER:
+            message_counter[i] = _be_at(data, s, size, 10, 2)
+        seg = (flags & _SEGMENTATION) != 0
+        segmented[i] = seg
+        p = s + h
+        first_word = _be_at(data, p, length, 0, 4)
+        if app == _APP_DEBUG:
+            dflag = _byte(data, p, length, 4)
+            if length < DEBUG_HEADER_SIZE or dflag > _FLAG_FOOTER:
+                reason[i] = _R_DEBUG
+                continue
+            frame_counter[i] = first_word
+            debug_flags[i] = dflag
+            # start-of-frame and footer datagrams carry a port header after the debug header
+            if ((dflag == _FLAG_START) | (dflag == _FLAG_FOOTER)) and (
+                length >= DEBUG_HEADER_SIZE + PORT_HEADER_SIZE
+            ):
+                port_id[i] = _be_at(data, p, length, DEBUG_HEADER_SIZE, 4)
+        elif app == _APP_PORT and not seg:
+            if length < PORT_HEADER_SIZE:
+                reason[i] = _R_PORT
+                continue
+            port_id[i] = first_word
+    return (
+        reason,
+        app_protocol,
+        flags_out,
+        payload_start,
+        payload_length,
+        message_counter,
+        frame_counter,
+        debug_flags,
+        port_id,
+        segmented,
+    )
 
 
 def parse_datagrams(data: np.ndarray, offsets: np.ndarray) -> ParsedDatagrams:
@@ -128,75 +227,22 @@ def parse_datagrams(data: np.ndarray, offsets: np.ndarray) -> ParsedDatagrams:
         )
     starts = offsets[:-1]
     lengths = offsets[1:] - starts
-    hdr = _gather(data, starts, lengths, _FIXED)
-
-    h = hdr[:, 2].astype(np.int64)
-    payload_length = _be(hdr[:, 3:5])
-    app = hdr[:, 5].astype(np.int64)
-    flags = _be(hdr[:, 6:10])
-    has_counter = (flags & TransportFlag.MESSAGE_COUNTER) != 0
-    expected_h = (
-        MIN_TRANSPORT_HEADER
-        + 2 * has_counter
-        + 4 * ((flags & TransportFlag.CLIENT_ID) != 0)
-        + 2 * ((flags & TransportFlag.DATA_ID) != 0)
-        + 2 * ((flags & TransportFlag.SEGMENTATION) != 0)
-    )
-    bad_start = (lengths >= 1) & (hdr[:, 0] != START_BYTE)
-    too_short = lengths < MIN_TRANSPORT_HEADER
-    bad_h = h != expected_h
-    truncated = lengths < h + payload_length
-    before_crc = ~(bad_start | too_short | bad_h | truncated)
-    crc_len = np.where(before_crc, h - 2, 0)
-    crc_pos = np.where(before_crc, starts + crc_len, 0)
-    stored = _be(_gather(data, crc_pos, np.where(before_crc, 2, 0), 2))
-    computed = crc16_batch(data, starts, crc_len)
-    bad_crc = before_crc & (stored != computed)
-    reason = np.select(
-        [bad_start, too_short, bad_h, truncated, bad_crc],
-        [
-            BadReason.START_BYTE,
-            BadReason.LENGTH,
-            BadReason.HEADER_LENGTH,
-            BadReason.LENGTH,
-            BadReason.CRC,
-        ],
-        BadReason.OK,
-    ).astype(np.int8)
-    good = reason == 0
-
-    payload_start = starts + h
-    peek_len = np.where(good, payload_length, 0)
-    pay = _gather(data, np.where(good, payload_start, 0), peek_len, _PEEK)
-    message_counter = np.where(has_counter & good, _be(hdr[:, 10:12]), -1)
-    segmented = good & ((flags & TransportFlag.SEGMENTATION) != 0)
-
-    is_debug = good & (app == AppProtocol.DEBUG)
-    debug_flags = np.where(is_debug, pay[:, 4].astype(np.int64), -1)
-    bad_debug = is_debug & ((payload_length < DEBUG_HEADER_SIZE) | (debug_flags > DebugFlag.FOOTER))
-    is_debug &= ~bad_debug
-    first_word = _be(pay[:, 0:4])
-    frame_counter = np.where(is_debug, first_word, -1)
-    debug_flags = np.where(is_debug, debug_flags, -1)
-    is_port = good & (app == AppProtocol.PORT_DATA) & ~segmented
-    bad_port = is_port & (payload_length < PORT_HEADER_SIZE)
-    is_port &= ~bad_port
-    port_id = np.where(is_port, first_word, -1)
-    # start-of-frame and footer datagrams (few) carry a port header after the debug header
-    edge = np.flatnonzero(
-        is_debug
-        & ((debug_flags == DebugFlag.START) | (debug_flags == DebugFlag.FOOTER))
-        & (payload_length >= DEBUG_HEADER_SIZE + PORT_HEADER_SIZE)
-    )
-    if edge.size:
-        at = payload_start[edge] + DEBUG_HEADER_SIZE
-        port_id[edge] = _be(_gather(data, at, np.full(edge.size, 4), 4))
-    reason[bad_debug] = BadReason.DEBUG_HEADER
-    reason[bad_port] = BadReason.PORT_HEADER
+    (
+        reason,
+        app,
+        flags,
+        payload_start,
+        payload_length,
+        message_counter,
+        frame_counter,
+        debug_flags,
+        port_id,
+        segmented,
+    ) = _parse_kernel(data, starts, lengths, CRC16_TABLE)
     return ParsedDatagrams(
         reason=reason,
         length=lengths,
-        app_protocol=np.where(lengths >= 6, app, -1),
+        app_protocol=app,
         flags=flags,
         payload_start=payload_start,
         payload_length=payload_length,

@@ -5,10 +5,17 @@ Each has a plain-numpy reference in ``tests/radar`` that it must match exactly.
 
 from __future__ import annotations
 
+import sys
+
 import numba
 import numpy as np
 
 __all__ = ["decode_pieces", "fill_ranges", "scatter_copy"]
+
+_HOST_LITTLE = sys.byteorder == "little"
+# uint32 constants keep the word arithmetic in 32 bits (int literals widen it to 64)
+_U8, _U24 = np.uint32(8), np.uint32(24)
+_M1, _M2 = np.uint32(0xFF00), np.uint32(0xFF0000)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -68,12 +75,29 @@ def decode_pieces(
     holds whole 4-byte elements (bytes past the volume are ignored).  Wire element e
     of a dense layout has coordinates e in the mixed radix ``dims`` (wire axis order,
     outermost first); it lands at element ``sum(coord * out_strides)`` of ``out``
-    (int16 (n_elements, 2): real, imag).  ``real_offset`` / ``imag_offset``: byte
-    offsets of the two int16 inside an element.
+    (int16 (n_elements, 2): real, imag, C-contiguous).  ``real_offset`` /
+    ``imag_offset``: byte offsets of the two int16 (0 and 2, in either order) inside
+    an element.
+
+    An output element (two int16, each its two bytes in the host's order) is a fixed
+    permutation of its 4 wire bytes, so each element is one 32-bit word moved with
+    shifts, along runs of the innermost wire axis: about 4x faster than assembling
+    the int16 values byte by byte, as the compiler vectorises the contiguous runs.
     """
     n_total = out.shape[0]
     n1, n2, n3 = dims[1], dims[2], dims[3]
     s0, s1, s2, s3 = out_strides[0], out_strides[1], out_strides[2], out_strides[3]
+    hi = 0 if big_endian else 1  # wire byte of an int16's high byte
+    lo = 1 - hi
+    if _HOST_LITTLE:  # output bytes: real low, real high, imag low, imag high
+        b0, b1, b2, b3 = real_offset + lo, real_offset + hi, imag_offset + lo, imag_offset + hi
+    else:  # output bytes: real high, real low, imag high, imag low
+        b0, b1, b2, b3 = real_offset + hi, real_offset + lo, imag_offset + hi, imag_offset + lo
+    # bit position of byte k of a word in host order
+    p0, p1, p2, p3 = _bit(0), _bit(1), _bit(2), _bit(3)
+    t0, t1, t2, t3 = _bit(b0), _bit(b1), _bit(b2), _bit(b3)
+    swap = t0 == p3 and t1 == p2 and t2 == p1 and t3 == p0  # a byte swap of the word
+    words = out.reshape(-1).view(np.uint32)
     for i in range(src_start.shape[0]):
         e = dst_start[i] // 4
         count = min(length[i] // 4, n_total - e)
@@ -87,20 +111,28 @@ def decode_pieces(
         c0 = t // n1
         o = c0 * s0 + c1 * s1 + c2 * s2 + c3 * s3
         p = src_start[i]
-        for _ in range(count):
-            a = p + real_offset
-            b = p + imag_offset
-            if big_endian:
-                vr = (np.int32(src[a]) << 8) | np.int32(src[a + 1])
-                vi = (np.int32(src[b]) << 8) | np.int32(src[b + 1])
+        while count > 0:
+            run = min(count, n3 - c3)
+            wire = src[p : p + 4 * run].view(np.uint32)  # unaligned loads are fine
+            if s3 == 1 and swap:  # the radar's own layout on a little-endian host
+                for k in range(run):
+                    x = wire[k]
+                    words[o + k] = (
+                        (x >> _U24) | ((x >> _U8) & _M1) | ((x << _U8) & _M2) | (x << _U24)
+                    )
             else:
-                vr = (np.int32(src[a + 1]) << 8) | np.int32(src[a])
-                vi = (np.int32(src[b + 1]) << 8) | np.int32(src[b])
-            out[o, 0] = vr - ((vr & 0x8000) << 1)
-            out[o, 1] = vi - ((vi & 0x8000) << 1)
-            p += 4
-            c3 += 1
-            o += s3
+                for k in range(run):
+                    x = wire[k]
+                    words[o + k * s3] = (
+                        (((x >> t0) & 0xFF) << p0)
+                        | (((x >> t1) & 0xFF) << p1)
+                        | (((x >> t2) & 0xFF) << p2)
+                        | (((x >> t3) & 0xFF) << p3)
+                    )
+            p += 4 * run
+            o += run * s3
+            count -= run
+            c3 += run
             if c3 == n3:
                 c3 = 0
                 o += s2 - n3 * s3
@@ -112,3 +144,9 @@ def decode_pieces(
                     if c1 == n1:  # the outermost axis needs no counter
                         c1 = 0
                         o += s0 - n1 * s1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _bit(k: int) -> np.uint32:
+    """Bit position of byte ``k`` (0..3) of a 32-bit word in the host's byte order."""
+    return np.uint32(8 * k if _HOST_LITTLE else 24 - 8 * k)

@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from radar_testutil import parse_datagrams_reference
 
 from rdbev_data.errors import DecodeError
 from rdbev_data.radar import (
     BAD_REASONS,
     BadReason,
+    ParsedDatagrams,
     encode_sms_header,
     make_datagram_batch,
     parse_datagrams,
@@ -108,6 +111,18 @@ def datagrams(draw):
 @given(st.lists(datagrams(), min_size=1, max_size=20))
 def test_bulk_matches_scalar_parser(dgs):
     check(dgs)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(datagrams(), min_size=1, max_size=30))
+def test_kernel_matches_the_numpy_formulation(dgs):
+    """Every field, also those meaningless for bad datagrams, as the numpy code gave."""
+    batch = make_datagram_batch(dgs)
+    got = parse_datagrams(batch.data, batch.offsets)
+    want = parse_datagrams_reference(batch.data, batch.offsets)
+    for name in (f.name for f in dataclasses.fields(ParsedDatagrams)):
+        a, b = getattr(got, name), getattr(want, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
 
 
 def test_each_reason_is_detected():
