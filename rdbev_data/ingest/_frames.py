@@ -10,13 +10,16 @@ from __future__ import annotations
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import DecodeError, SourceError
 from ..records import CubeFrame, LidarFrame, StreamKind
 from ._select import StreamSelection
+
+if TYPE_CHECKING:
+    from ..radar import FrameTimes
 
 _STAMP = struct.Struct("<iI")
 
@@ -74,6 +77,34 @@ def iter_radar_frames(
     yield from assembler.flush()
 
 
+def iter_radar_times(
+    recording: Any,
+    selection: StreamSelection,
+    *,
+    keep_incomplete: bool,
+    payload_field: str = "payload",
+    assembler_out: list[Any] | None = None,
+) -> Iterator[CubeFrame | FrameTimes]:
+    """The frames :func:`iter_radar_frames` yields, in the same order, as their times
+    only where that saves work: SMS datagrams are assembled without decoding a cube
+    (which was about a third of pass 1's radar time)."""
+    from ..radar import CubeAssembler
+
+    if selection.radar_kind == StreamKind.RADAR_CUBE:
+        yield from iter_radar_frames(
+            recording, selection, keep_incomplete=keep_incomplete, payload_field=payload_field
+        )
+        return
+    assembler = CubeAssembler(keep_incomplete=keep_incomplete, times_only=True)
+    if assembler_out is not None:
+        assembler_out.append(assembler)
+    names = [s.name for s in selection.radar]
+    kwargs = {} if payload_field == "payload" else {"payload_field": payload_field}
+    for batch in recording.datagram_batches(names, **kwargs):
+        yield from assembler.feed_times(batch)
+    yield from assembler.flush_times()
+
+
 def iter_lidar_frames(
     recording: Any, selection: StreamSelection, counts: DecodeCounts | None = None
 ) -> Iterator[tuple[int, LidarFrame | None]]:
@@ -96,7 +127,7 @@ def iter_lidar_frames(
         yield ordinal, frame
 
 
-def radar_time(frame: CubeFrame, time_source: str) -> int:
+def radar_time(frame: CubeFrame | FrameTimes, time_source: str) -> int:
     if time_source == "header":
         if frame.header_stamp_ns < 0:
             raise SourceError(
@@ -126,11 +157,11 @@ def scan_times(
     keep_incomplete: bool,
     payload_field: str = "payload",
 ) -> TimeScan:
-    """Pass 1: every frame's time, without keeping cubes or points."""
+    """Pass 1: every frame's time, without decoding cubes or points."""
     radar_times: list[int] = []
     complete = incomplete = 0
     assemblers: list[Any] = []
-    for frame in iter_radar_frames(
+    for frame in iter_radar_times(
         recording,
         selection,
         keep_incomplete=keep_incomplete,

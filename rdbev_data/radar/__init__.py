@@ -13,7 +13,7 @@
 The wire format is described in ``docs/RADAR_WIRE_FORMAT.md``.
 """
 
-from ._assemble import MAX_CUBE_BYTES, CubeAssembler, scan_headers
+from ._assemble import MAX_CUBE_BYTES, CubeAssembler, FrameTimes, scan_headers
 from ._bulk import BAD_REASONS, BadReason, ParsedDatagrams, make_datagram_batch, parse_datagrams
 from ._crc import crc16_batch, crc16_ccitt_false
 from ._cube import MISSING_VALUE, decode_cube_bytes, strides_consistent
@@ -67,6 +67,7 @@ __all__ = [
     "FAULT_COUNTS",
     "FRAME_REASONS",
     "FaultSpec",
+    "FrameTimes",
     "MAX_CUBE_BYTES",
     "MISSING_VALUE",
     "PORT_ID_CUBE",

@@ -26,6 +26,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -37,6 +38,7 @@ from ._cube import (
     PROVENANCE_FALLBACK,
     decode_cube_bytes,
     missing_elements,
+    strides_consistent,
     wire_layout,
 )
 from ._headers import (
@@ -55,7 +57,7 @@ from ._kernels import decode_pieces, fill_ranges, scatter_copy
 from ._placement import RecentFrames, exclusive_cumsum, place_after_gap
 from ._stats import AssemblyStats
 
-__all__ = ["MAX_CUBE_BYTES", "CubeAssembler", "scan_headers"]
+__all__ = ["MAX_CUBE_BYTES", "CubeAssembler", "FrameTimes", "scan_headers"]
 
 _U32 = 0xFFFFFFFF
 MAX_CUBE_BYTES = 256 * 2**20  # larger cube headers are bad headers (reference cube: 1.6 MB)
@@ -63,6 +65,20 @@ _LOST_LIMIT = 1024  # forward jumps beyond this are counted as resets, not lost 
 _START_HEADERS = DEBUG_HEADER_SIZE + PORT_HEADER_SIZE + CUBE_HEADER_SIZE
 _FOOTER_HEADERS = DEBUG_HEADER_SIZE + PORT_HEADER_SIZE
 _KEEPABLE = ("missing_data", "missing_footer")
+
+
+class FrameTimes(NamedTuple):
+    """What :class:`CubeAssembler` ``(times_only=True)`` returns per frame instead of
+    a :class:`~rdbev_data.records.CubeFrame`: the same fields less the cube and what
+    is read from it (``time_ns``: receive time of the start-of-frame datagram;
+    ``header_stamp_ns``: its message's header stamp, -1 when none)."""
+
+    frame_counter: int
+    sensor_time: int
+    time_ns: int
+    header_stamp_ns: int
+    complete: bool
+    udp_port: int
 
 
 @dataclass
@@ -104,7 +120,7 @@ class _Frame:
     extra_edges: int = 0  # repeated start/footer datagrams with the same counter
     jump: bool = False
     done: bool = False
-    result: CubeFrame | None = None
+    result: CubeFrame | FrameTimes | None = None
 
 
 @dataclass
@@ -133,7 +149,9 @@ class CubeAssembler:
     boundary is tolerated.  A cube header announcing more than ``max_cube_bytes`` is a
     bad header (there is no payload CRC; this bounds what garbage can allocate).
     With ``decode_cubes=False`` only the counters are kept
-    (``feed`` returns nothing): see :func:`scan_headers`.
+    (``feed`` returns nothing): see :func:`scan_headers`.  With ``times_only`` every
+    frame that would be returned is, as a :class:`FrameTimes`, with the same
+    counters, and no cube is decoded (pass 1 of an ingest needs only the times).
     """
 
     def __init__(
@@ -143,6 +161,7 @@ class CubeAssembler:
         reorder_window_frames: int = 1,
         decode_cubes: bool = True,
         max_cube_bytes: int = MAX_CUBE_BYTES,
+        times_only: bool = False,
     ) -> None:
         if reorder_window_frames < 0:
             raise ValueError(f"reorder_window_frames {reorder_window_frames!r} must be >= 0")
@@ -152,6 +171,7 @@ class CubeAssembler:
         self.keep_incomplete = keep_incomplete
         self.reorder_window_frames = reorder_window_frames
         self.decode_cubes = decode_cubes
+        self.times_only = times_only
         self.stats = AssemblyStats()
         self._open: dict[tuple[int, int], _Frame] = {}
         self._queues: dict[int, deque[_Frame]] = {}
@@ -164,6 +184,36 @@ class CubeAssembler:
 
     def feed(self, batch: DatagramBatch) -> list[CubeFrame]:
         """Parse one batch; return the frames it finished."""
+        self._check_mode(times=False)
+        out: list[CubeFrame] = self._feed(batch)
+        return out
+
+    def flush(self) -> list[CubeFrame]:
+        """Finish every open frame (end of stream) and return what is returnable."""
+        self._check_mode(times=False)
+        out: list[CubeFrame] = self._flush()
+        return out
+
+    def feed_times(self, batch: DatagramBatch) -> list[FrameTimes]:
+        """:meth:`feed` of an assembler made with ``times_only``."""
+        self._check_mode(times=True)
+        out: list[FrameTimes] = self._feed(batch)
+        return out
+
+    def flush_times(self) -> list[FrameTimes]:
+        """:meth:`flush` of an assembler made with ``times_only``."""
+        self._check_mode(times=True)
+        out: list[FrameTimes] = self._flush()
+        return out
+
+    def _check_mode(self, *, times: bool) -> None:
+        if times != self.times_only:
+            use = "feed_times/flush_times" if self.times_only else "feed/flush"
+            raise ValueError(
+                f"this assembler was made with times_only={self.times_only}: use {use}"
+            )
+
+    def _feed(self, batch: DatagramBatch) -> list[Any]:
         n = len(batch)
         if n <= 0:
             return []
@@ -189,8 +239,7 @@ class CubeAssembler:
         self._seq += n
         return self._drain()
 
-    def flush(self) -> list[CubeFrame]:
-        """Finish every open frame (end of stream) and return what is returnable."""
+    def _flush(self) -> list[Any]:
         for frame in list(self._open.values()):
             self._finish(frame)
         return self._drain()
@@ -405,23 +454,41 @@ class CubeAssembler:
         stats.duplicate_datagrams += plan.duplicates
         if plan.reason is None:
             stats.frames_complete += 1
-            if self.decode_cubes:
-                f.result = self._build(f, plan, complete=True)
-                if f.result.provenance == PROVENANCE_FALLBACK:
-                    stats.frames_fallback_order += 1
+            self._result(f, plan, complete=True)
             f.chunks = []
             return
         stats.frames_incomplete += 1
         stats.incomplete_by_reason[plan.reason] += 1
         if self.keep_incomplete and plan.reason in _KEEPABLE:
             stats.frames_kept_incomplete += 1
-            if self.decode_cubes:
-                f.result = self._build(f, plan, complete=False)
-                if f.result.provenance == PROVENANCE_FALLBACK:
-                    stats.frames_fallback_order += 1
+            self._result(f, plan, complete=False)
         else:
             stats.frames_dropped[plan.reason] += 1
         f.chunks = []
+
+    def _result(self, f: _Frame, plan: _Plan, *, complete: bool) -> None:
+        """The frame returned for ``f`` (its cube decoded, or its times only)."""
+        start = f.start
+        if self.times_only:
+            # returned frames have a readable start (see _plan and _KEEPABLE)
+            assert start is not None and start.cube_header is not None
+            assert start.port_header is not None
+            f.result = FrameTimes(
+                f.frame_counter,
+                start.port_header.timestamp,
+                start.time_ns,
+                start.stamp_ns,
+                complete,
+                f.port,
+            )
+            fallback = not strides_consistent(start.cube_header)  # as decoding would say
+        elif self.decode_cubes:
+            f.result = self._build(f, plan, complete=complete)
+            fallback = f.result.provenance == PROVENANCE_FALLBACK
+        else:
+            return
+        if fallback:
+            self.stats.port(f.port).frames_fallback_order += 1
 
     def _build(self, f: _Frame, plan: _Plan, *, complete: bool) -> CubeFrame:
         start = f.start
@@ -491,8 +558,8 @@ class CubeAssembler:
             udp_port=f.port,
         )
 
-    def _drain(self) -> list[CubeFrame]:
-        out: list[CubeFrame] = []
+    def _drain(self) -> list[Any]:
+        out: list[Any] = []
         for queue in self._queues.values():
             while queue and queue[0].done:
                 frame = queue.popleft()

@@ -111,3 +111,40 @@ def test_injection_is_reproducible():
 def test_fault_spec_errors(kwargs, match):
     with pytest.raises(SimError, match=match):
         FaultSpec(**kwargs)
+
+
+@pytest.mark.parametrize("keep_incomplete", [False, True])
+@pytest.mark.parametrize("seed", [7, 8])
+def test_times_only_gives_the_frames_and_counts_of_decoding(keep_incomplete, seed):
+    """Pass 1 of an ingest assembles without decoding: the same frames, in the same
+    order, with the same times and completeness, and the same statistics."""
+    _, dgs = _stream(seed=seed)
+    spec = FaultSpec(drop=0.02, duplicate=0.03, reorder=0.03, corrupt=0.01, truncate=0.01)
+    faulted, _ = inject_faults(dgs, spec, np.random.default_rng(seed))
+    halves = [faulted[: len(faulted) // 2], faulted[len(faulted) // 2 :]]  # two batches
+    decoding, times = (
+        CubeAssembler(keep_incomplete),
+        CubeAssembler(keep_incomplete, times_only=True),
+    )
+    stamps = np.arange(len(faulted))
+    got, want = [], []
+    for k, part in enumerate(halves):
+        batch = batch_of(part, time_ns=stamps[k * len(halves[0]) :][: len(part)])
+        want += decoding.feed(batch)
+        got += times.feed_times(batch)
+    want += decoding.flush()
+    got += times.flush_times()
+    assert len(got) == len(want) > 0 and any(not f.complete for f in want) == keep_incomplete
+    for a, b in zip(got, want, strict=True):
+        assert (a.frame_counter, a.sensor_time, a.time_ns, a.header_stamp_ns) == (
+            b.frame_counter,
+            b.sensor_time,
+            b.time_ns,
+            b.header_stamp_ns,
+        )
+        assert (a.complete, a.udp_port) == (b.complete, b.udp_port)
+    assert times.stats.to_dict() == decoding.stats.to_dict()
+    with pytest.raises(ValueError, match="times_only=True: use feed_times/flush_times"):
+        times.feed(batch)
+    with pytest.raises(ValueError, match="times_only=False: use feed/flush"):
+        decoding.flush_times()
