@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+import shutil
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,7 +19,18 @@ from rdbev_data.config import GridSpec, LabelConfig, RigConfig, SplitConfig, Syn
 from rdbev_data.errors import ConfigError, DatasetNotFoundError, LabelError
 from rdbev_data.labels import LABEL_ALGORITHM, FrameLabeler, build_labels, hfov_mask
 from rdbev_data.sim import SequenceSim
-from rdbev_data.store import DatasetWriter, _fsops, _labels_io, open_dataset, write_labels
+from rdbev_data.store import (
+    DatasetWriter,
+    _appender,
+    _direct_write,
+    _fsops,
+    _labels_io,
+    _reader,
+    open_dataset,
+    write_labels,
+)
+from rdbev_data.store._direct import RowSource
+from rdbev_data.store._direct_write import ShardWriter
 
 MakeDataset = Callable[..., Path]
 
@@ -205,11 +218,9 @@ def test_workers_give_the_same_labels_as_a_serial_run(labels_dataset: MakeDatase
     assert strip == [{k: v for k, v in s.to_dict().items() if k != "seconds"} for s in b.sequences]
 
 
-@pytest.mark.slow
-def test_labels_of_a_simulated_drive_equal_the_reference(tmp_path: Path) -> None:
-    """End to end (points read past zarr-python, label shards written past it), a
-    simulated drive's stored states and counts equal the numpy reference's on the
-    points as zarr-python reads them: the labels are the same as before those paths."""
+def _simulated_drive(tmp_path: Path) -> tuple[Path, SequenceSim, list[np.ndarray]]:
+    """A dataset of one simulated drive of 3 real-size 128-beam scans (radar cubes all
+    zero), whose points span a stored chunk boundary inside a frame."""
     sim = SequenceSim(0, seconds=0.3, seed=3)
     scans = [sim.lidar_scan(j).scan.points() for j in range(sim.n_lidar)]
     assert sum(map(len, scans)) > 262_144 + len(scans[-1])  # a frame spans two chunks
@@ -220,6 +231,15 @@ def test_labels_of_a_simulated_drive_equal_the_reference(tmp_path: Path) -> None
             t = 10**9 + i * 10**8
             seq.append(np.zeros(sim.rig.radar.cube_shape, np.int16), t, i, i, points, t)
     writer.finalize({"drive": "train"}, {})
+    return path, sim, scans
+
+
+@pytest.mark.slow
+def test_labels_of_a_simulated_drive_equal_the_reference(tmp_path: Path) -> None:
+    """End to end (points read past zarr-python, label shards written past it), a
+    simulated drive's stored states and counts equal the numpy reference's on the
+    points as zarr-python reads them: the labels are the same as before those paths."""
+    path, sim, scans = _simulated_drive(tmp_path)
     report = build_labels(path, 0.35)
 
     folder = path / "sequences" / "drive"
@@ -239,6 +259,61 @@ def test_labels_of_a_simulated_drive_equal_the_reference(tmp_path: Path) -> None
         zip(("outside", "unknown", "free", "occupied"), cells.tolist(), strict=True)
     )
     assert report.sequences[0].points == sum(map(len, scans))
+
+
+@pytest.mark.slow
+def test_labels_are_bit_identical_to_the_zarr_python_paths(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The label files written with points read and label shards written past
+    zarr-python are byte for byte the files of the implementation before (every read
+    and write through zarr-python), and so are the recorded statistics."""
+    path, _, _ = _simulated_drive(tmp_path)
+    before = tmp_path / "before.zarr"
+    shutil.copytree(path, before)
+    report = build_labels(path, 0.35)
+    reader = open_dataset(path).sequence("drive")
+    reader.points(0)
+    assert isinstance(reader._points_source, RowSource)  # the direct paths were taken
+    assert isinstance(_label_shard_writer(path), ShardWriter)
+    with monkeypatch.context() as patched:
+        patched.setattr(_reader, "row_source", lambda array: None)
+        patched.setattr(_appender, "shard_writer", lambda array: None)
+        old = build_labels(before, 0.35)
+        slow_reader = open_dataset(before).sequence("drive")
+        slow_reader.points(0)
+        assert slow_reader._points_source is None  # and here they were not
+
+    def files(root: Path) -> dict[str, bytes]:
+        folder = root / "sequences" / "drive" / "labels" / "0.35"
+        return {
+            p.relative_to(folder).as_posix(): p.read_bytes()
+            for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name != "zarr.json"
+        }
+
+    got, want = files(path), files(before)
+    assert len(want) >= 1 and sorted(got) == sorted(want)
+    for name in want:
+        assert got[name] == want[name], name
+
+    def stats(r: Any) -> list[dict[str, Any]]:
+        return [{k: v for k, v in s.to_dict().items() if k != "seconds"} for s in r.sequences]
+
+    assert stats(report) == stats(old)
+
+    def attrs(root: Path) -> dict[str, Any]:
+        record = dict(open_dataset(root).sequence("drive").label_attrs("0.35"))
+        record["stats"] = {k: v for k, v in record["stats"].items() if k != "seconds"}
+        return record
+
+    assert attrs(path) == attrs(before)
+
+
+def _label_shard_writer(path: Path) -> object:
+    """The direct shard writer a label array of ``path`` gets (None: through zarr)."""
+    array = zarr.open_array(path / "sequences" / "drive" / "labels" / "0.35" / "state", mode="r")
+    return _direct_write.shard_writer(array)
 
 
 def test_errors(labels_dataset: MakeDataset, tmp_path: Path) -> None:

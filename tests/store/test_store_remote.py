@@ -55,6 +55,7 @@ def test_remote_read_equals_local(served: tuple[Server, Path]) -> None:
     reader = ds.sequence("drive-0000")
     np.testing.assert_array_equal(reader.cube(17), frame(0, 17)["cube"])
     np.testing.assert_array_equal(reader.points(3), frame(0, 3)["points"])
+    assert reader._points_source is None  # remote points are read through zarr-python
     np.testing.assert_array_equal(
         np.asarray(reader.labels("5.0")), np.asarray(local.sequence("drive-0000").labels("5.0"))
     )
