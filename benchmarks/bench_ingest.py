@@ -5,7 +5,8 @@ merely read the log's bytes and to merely write the same arrays to a dataset.
     python benchmarks/bench_ingest.py [--seconds 2] [--repeat 3]
 
 Prints datagrams/s of the whole ingest (both passes, pairing, writing) and the ratios
-ingest / read and ingest / write, all measured in this process (interleaved, best of
+ingest / read and ingest / write, and the ingest as it was before (pass 1 decoding every
+cube, the assembler of ``bench_radar.py``'s "before"), all measured in this process (interleaved, best of
 ``--repeat``, wall and CPU time).  ``--profile`` also times the parts of an ingest one
 by one (hashing the log, reading its radar and LiDAR streams twice, assembling times
 only and cubes, decoding scans): what the time beyond writing goes to.
@@ -20,11 +21,15 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
+from bench_radar import decode_pieces_before, parse_datagrams_reference
 
 from rdbev_data.config import RigConfig, SplitConfig, SyncConfig, default_rig
 from rdbev_data.ingest import IngestOptions, ingest
+from rdbev_data.ingest import _frames as ingest_frames
+from rdbev_data.radar import _assemble as radar_assemble
 from rdbev_data.store import DatasetWriter
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -140,10 +145,22 @@ def main() -> None:
             shutil.rmtree(out, ignore_errors=True)
             reports.append(ingest([log], out, IngestOptions(rig=rig)))
 
+        def run_ingest_before() -> None:
+            with (
+                mock.patch.object(
+                    ingest_frames, "iter_radar_times", ingest_frames.iter_radar_frames
+                ),
+                mock.patch.object(radar_assemble, "parse_datagrams", parse_datagrams_reference),
+                mock.patch.object(radar_assemble, "decode_pieces", decode_pieces_before),
+            ):
+                run_ingest()
+
+        run_ingest_before()  # warm-up: the "before" kernel compiles
         jobs: dict[str, Callable[[], object]] = {
             "read": read,
             "write": write_only,
             "ingest": run_ingest,
+            "before": run_ingest_before,
         }
         if args.profile:
             jobs.update(parts(log, rig))
@@ -174,10 +191,15 @@ def main() -> None:
         f"({n_dgrams / wall['ingest']:9.0f} datagrams/s wall, "
         f"{len(cubes) / wall['ingest']:.1f} radar frames/s; the sensor sends 18)"
     )
+    print(
+        f"before             {wall['before']:7.2f} s {cpu['before']:7.2f} s  "
+        "(pass 1 decoding cubes, numpy header parser, cubes decoded byte by byte)"
+    )
     for label, times in (("wall", wall), ("CPU", cpu)):
         print(
             f"{label:4s} ratio ingest / read = {times['ingest'] / times['read']:5.1f}   "
-            f"ingest / write = {times['ingest'] / times['write']:4.2f}"
+            f"ingest / write = {times['ingest'] / times['write']:4.2f}   "
+            f"before / write = {times['before'] / times['write']:4.2f}"
         )
     if args.profile:
         print("parts of the ingest, one by one (CPU s; the write is above)")

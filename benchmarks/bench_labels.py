@@ -24,7 +24,8 @@ stats), its start and end cancelled by subtracting a run on the first 4 frames, 
 baselines in the same process: ``FrameLabeler.label`` on the same points held in
 memory (the labelling alone), reading every frame's points (``SequenceReader.points``)
 and decompressing the points' stored chunks (held in memory) once each into one buffer
-(the floor for reading them).
+(the floor for reading them); and, as before, the same reads and the whole run with
+every read and write through zarr-python (the direct paths patched out).
 ``--workers 2`` also labels two such sequences with 2 processes against 1 (pool start
 cancelled the same way).  Runs are interleaved, best of ``--repeat``; about 1 min.
 """
@@ -45,6 +46,7 @@ import time  # noqa: E402
 import timeit  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 from pathlib import Path  # noqa: E402
+from unittest import mock  # noqa: E402
 
 import numcodecs.blosc  # noqa: E402
 import numpy as np  # noqa: E402
@@ -69,6 +71,8 @@ from rdbev_data.labels import (  # noqa: E402
 from rdbev_data.lidar import decode_velodyne_scan  # noqa: E402
 from rdbev_data.sim import SequenceSim  # noqa: E402
 from rdbev_data.store import DatasetWriter, open_dataset  # noqa: E402
+from rdbev_data.store import _appender as store_appender  # noqa: E402
+from rdbev_data.store import _reader as store_reader  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "labels"))
@@ -220,6 +224,16 @@ def decompress(chunks: list[bytes], out: np.ndarray) -> None:
         numcodecs.blosc.decompress(data, out)
 
 
+def through_zarr(job: Callable[[], object]) -> object:
+    """``job`` with points read and label shards written through zarr-python, as
+    before the direct paths (``_direct.RowSource``, ``_direct_write.ShardWriter``)."""
+    with (
+        mock.patch.object(store_reader, "row_source", lambda array: None),
+        mock.patch.object(store_appender, "shard_writer", lambda array: None),
+    ):
+        return job()
+
+
 def read_points(path: Path) -> int:
     dataset = open_dataset(path)
     n = 0
@@ -273,6 +287,12 @@ def end_to_end(
             jobs["e2e-2-start"] = lambda: build_labels(
                 small, RES_M, overwrite=True, workers=workers
             )
+        # before: the same run with every read and write through zarr-python
+        jobs["e2e-zarr"] = lambda: through_zarr(lambda: build_labels(big, RES_M, overwrite=True))
+        jobs["e2e-zarr-start"] = lambda: through_zarr(
+            lambda: build_labels(small, RES_M, overwrite=True)
+        )
+        jobs["read-zarr"] = lambda: through_zarr(lambda: read_points(big))
         times = best_times(jobs, repeat)
         frames = n_seq * n_frames
 
@@ -285,12 +305,16 @@ def end_to_end(
         label = per_frame("label", n_frames)
         read, floor = per_frame("read"), per_frame("decompress")
         e2e = per_frame("e2e", n_seq * (n_frames - 4))
+        read_zarr = per_frame("read-zarr")
+        e2e_zarr = per_frame("e2e-zarr", n_seq * (n_frames - 4))
         print("ms per frame                    wall     CPU   frames/s (wall)")
         rows = [
             ("labelling alone (in memory)", label),
             ("decompress point chunks", floor),
             ("SequenceReader.points", read),
             ("build_labels, 1 process", e2e),
+            ("before: points via zarr", read_zarr),
+            ("before: build_labels", e2e_zarr),
         ]
         for what, (wall, cpu) in rows:
             print(f"  {what:28s} {wall:7.3f} {cpu:7.3f}   {1e3 / wall:6.0f}")
@@ -300,6 +324,14 @@ def end_to_end(
             f"  read / decompress            {read[0] / floor[0]:5.2f}  {read[1] / floor[1]:5.2f}"
         )
         print(f"  end to end / labelling alone {e2e[0] / label[0]:5.2f}  {e2e[1] / label[1]:5.2f}")
+        print(
+            f"  before / now, points read    {read_zarr[0] / read[0]:5.2f}  "
+            f"{read_zarr[1] / read[1]:5.2f}"
+        )
+        print(
+            f"  before / now, end to end     {e2e_zarr[0] / e2e[0]:5.2f}  "
+            f"{e2e_zarr[1] / e2e[1]:5.2f}"
+        )
         if workers > 1:
             e2e2 = per_frame("e2e-2", n_seq * (n_frames - 4))
             print(

@@ -3,7 +3,8 @@
 Builds 20 frames of the reference size (2 x 8 x 200 x 128 complex int16, datagrams of
 1,458 bytes) with the encoder, then times :class:`CubeAssembler` on them in batches of
 8,192 datagrams (what the log readers deliver).  Baselines: a plain copy of the same
-bytes (numpy memcpy, and ``bytes`` slicing per datagram) and a naive per-datagram
+bytes (numpy memcpy, and ``bytes`` slicing per datagram), the assembler as it was
+before (numpy header parser, cube decoded byte by byte) and a naive per-datagram
 Python reassembler (struct + Python CRC + bytearray), timed on a subset.
 
     python benchmarks/bench_radar.py [--frames 20] [--repeat 3]
@@ -13,8 +14,12 @@ from __future__ import annotations
 
 import argparse
 import struct
+import sys
 import time
+from pathlib import Path
+from unittest import mock
 
+import numba
 import numpy as np
 
 from rdbev_data.radar import (
@@ -24,9 +29,14 @@ from rdbev_data.radar import (
     make_datagram_batch,
     scan_headers,
 )
+from rdbev_data.radar import _assemble as radar_assemble
 from rdbev_data.records import CubeFrame, DatagramBatch
 
-TARGET_DPS = 500_000
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from support.radar import parse_datagrams_reference  # noqa: E402 (tests/support/radar.py)
+
+TARGET_DPS = 500_000  # per core
+TARGET_MEMCPY = 4.0  # at most this many times a memcpy of the same bytes
 
 
 def build(n_frames: int) -> tuple[list[bytes], list[CubeFrame]]:
@@ -51,6 +61,77 @@ def batches(datagrams: list[bytes], size: int = 8192) -> list[DatagramBatch]:
         )
         for i in range(0, len(datagrams), size)
     ]
+
+
+@numba.njit(cache=True, nogil=True)
+def decode_pieces_before(
+    src: np.ndarray,
+    src_start: np.ndarray,
+    length: np.ndarray,
+    dst_start: np.ndarray,
+    out: np.ndarray,
+    dims: np.ndarray,
+    out_strides: np.ndarray,
+    real_offset: int,
+    imag_offset: int,
+    big_endian: bool,
+) -> None:
+    """``rdbev_data.radar._kernels.decode_pieces`` as it was before it moved elements
+    as 32-bit words: each int16 assembled byte by byte (the "before" of the table)."""
+    n_total = out.shape[0]
+    n1, n2, n3 = dims[1], dims[2], dims[3]
+    s0, s1, s2, s3 = out_strides[0], out_strides[1], out_strides[2], out_strides[3]
+    for i in range(src_start.shape[0]):
+        e = dst_start[i] // 4
+        count = min(length[i] // 4, n_total - e)
+        if count <= 0:
+            continue
+        c3 = e % n3
+        t = e // n3
+        c2 = t % n2
+        t = t // n2
+        c1 = t % n1
+        c0 = t // n1
+        o = c0 * s0 + c1 * s1 + c2 * s2 + c3 * s3
+        p = src_start[i]
+        for _ in range(count):
+            a = p + real_offset
+            b = p + imag_offset
+            if big_endian:
+                vr = (np.int32(src[a]) << 8) | np.int32(src[a + 1])
+                vi = (np.int32(src[b]) << 8) | np.int32(src[b + 1])
+            else:
+                vr = (np.int32(src[a + 1]) << 8) | np.int32(src[a])
+                vi = (np.int32(src[b + 1]) << 8) | np.int32(src[b])
+            out[o, 0] = vr - ((vr & 0x8000) << 1)
+            out[o, 1] = vi - ((vi & 0x8000) << 1)
+            p += 4
+            c3 += 1
+            o += s3
+            if c3 == n3:
+                c3 = 0
+                o += s2 - n3 * s3
+                c2 += 1
+                if c2 == n2:
+                    c2 = 0
+                    o += s1 - n2 * s2
+                    c1 += 1
+                    if c1 == n1:
+                        c1 = 0
+                        o += s0 - n1 * s1
+
+
+def assemble_before(data: list[DatagramBatch]) -> list[CubeFrame]:
+    """:class:`CubeAssembler` with the header parser and cube decoder it had before
+    (the numpy formulation of ``parse_datagrams``, kept in tests/radar as the kernel's
+    reference, and :func:`decode_pieces_before`)."""
+    with (
+        mock.patch.object(radar_assemble, "parse_datagrams", parse_datagrams_reference),
+        mock.patch.object(radar_assemble, "decode_pieces", decode_pieces_before),
+    ):
+        assembler = CubeAssembler()
+        out = [f for b in data for f in assembler.feed(b)]
+        return out + assembler.flush()
 
 
 def naive_assemble(datagrams: list[bytes]) -> int:
@@ -110,6 +191,9 @@ def main() -> None:
     assert len(out) == args.frames and all(
         np.array_equal(a.cube, b.cube) for a, b in zip(out, frames, strict=True)
     )
+    before = assemble_before(data)
+    assert all(np.array_equal(a.cube, b.cube) for a, b in zip(before, frames, strict=True))
+    del before
     # Dropped before timing, as a streaming ingest drops cubes once written: 32 MB of
     # cubes held here made every cube of the timed runs fresh memory (page faults),
     # which halved the assembler's measured speed.
@@ -118,6 +202,7 @@ def main() -> None:
     subset = datagrams[: min(n, 2 * 1146)]
     jobs = {
         "assemble": assemble,
+        "before": lambda: assemble_before(data),
         "scan": lambda: scan_headers(data),
         "memcpy": lambda: [b.data.copy() for b in data],
         "slices": lambda: [bytes(d) for d in datagrams],
@@ -147,6 +232,11 @@ def main() -> None:
             f"  CubeAssembler.feed+flush : {rate:12,.0f} datagrams/s  "
             f"{nbytes / t_asm / 1e6:7.0f} MB/s  ({t_asm * 1e3 / args.frames:.2f} ms/frame)"
         )
+        t_before = times["before"]
+        print(
+            f"  before (numpy parse, bytewise decode): {n / t_before:,.0f} datagrams/s  "
+            f"-> now {t_before / t_asm:4.2f}x faster"
+        )
         print(f"  scan_headers (count only): {n / t_scan:12,.0f} datagrams/s")
         print(
             f"  baseline numpy memcpy    : {n / t_memcpy:12,.0f} datagrams/s  -> assembly "
@@ -162,7 +252,9 @@ def main() -> None:
         )
         print(
             f"  target {TARGET_DPS:,} datagrams/s per core: "
-            f"{'met' if rate >= TARGET_DPS else 'NOT met'} ({rate / TARGET_DPS:.2f}x)"
+            f"{'met' if rate >= TARGET_DPS else 'NOT met'} ({rate / TARGET_DPS:.2f}x); "
+            f"within {TARGET_MEMCPY:.0f}x a memcpy: "
+            f"{'met' if t_asm <= TARGET_MEMCPY * t_memcpy else 'NOT met'}"
         )
 
 

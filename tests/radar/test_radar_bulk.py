@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from radar_testutil import parse_datagrams_reference
+from support.radar import parse_datagrams_reference
 
 from rdbev_data.errors import DecodeError
 from rdbev_data.radar import (
