@@ -7,15 +7,18 @@ bytes (numpy memcpy, and ``bytes`` slicing per datagram), the assembler as it wa
 before (numpy header parser, cube decoded byte by byte) and a naive per-datagram
 Python reassembler (struct + Python CRC + bytearray), timed on a subset.
 
-    python benchmarks/bench_radar.py [--frames 20] [--repeat 3]
+    python benchmarks/bench_radar.py [--frames 20] [--repeat 3] [--profile]
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
+import pstats
 import struct
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from unittest import mock
 
@@ -169,6 +172,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument(
+        "--profile", action="store_true", help="also profile 10 assemblies (cProfile)"
+    )
     args = parser.parse_args()
 
     t0 = time.perf_counter()
@@ -256,6 +262,19 @@ def main() -> None:
             f"within {TARGET_MEMCPY:.0f}x a memcpy: "
             f"{'met' if t_asm <= TARGET_MEMCPY * t_memcpy else 'NOT met'}"
         )
+    if args.profile:
+        profile(assemble)
+
+
+def profile(assemble: Callable[[], object]) -> None:
+    """Where the assembler's time goes: cProfile over 10 assemblies, by own time."""
+    profiler = cProfile.Profile()
+    profiler.enable()
+    for _ in range(10):
+        assemble()
+    profiler.disable()
+    print(f"profile of 10 assemblies (load average {_loadavg()})")
+    pstats.Stats(profiler).sort_stats("tottime").print_stats(12)
 
 
 def _loadavg() -> str:
