@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.datasets import Frame, write_dataset
 
-from rdbev_data.config import GridSpec, SplitConfig, SyncConfig, default_rig
-from rdbev_data.store import DatasetWriter, consolidate, write_labels
+from rdbev_data.config import GridSpec, default_rig
 
 REPO = Path(__file__).resolve().parents[2]
 DOCS = ("README.md", "docs/FORMAT.md")
@@ -55,30 +55,24 @@ def drives(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("snippets")
     path = folder / "drives.zarr"
     rig = default_rig()
-    sources = [{"path": "drive.mcap", "format": "mcap", "size_bytes": 1, "sha256": "0" * 64}]
-    writer = DatasetWriter(path, rig=rig, sync=SyncConfig(), split=SplitConfig(), sources=sources)
+    grid = GridSpec(res_m=0.5)
     rng = np.random.default_rng(0)
     shape = (len(rig.radar.chirp_labels), rig.radar.n_rx, rig.radar.n_range, rig.radar.n_doppler)
-    seq_ids = ["drive-0000", "drive-0001"]
-    for s, seq_id in enumerate(seq_ids):
-        with writer.sequence_writer(seq_id, source="drive.mcap") as w:
-            for i in range(2):
-                t = 10**9 * (10 * s + 1) + i * 55_555_555
-                w.append(
-                    cube=rng.integers(-99, 99, (*shape, 2)).astype(np.int16),
-                    radar_time_ns=t,
-                    sensor_time=i,
-                    frame_counter=i,
-                    points=rng.normal(size=(5, 4)).astype(np.float32),
-                    lidar_time_ns=t,
-                )
-    writer.finalize(dict(zip(seq_ids, ["train", "val"], strict=True)), {})
-    grid = GridSpec(res_m=0.5)
-    for seq_id in seq_ids:
-        states = (rng.integers(0, 4, grid.shape).astype(np.uint8) for _ in range(2))
-        attrs = {"grid": grid.to_dict(), "label_config": {}, "stats": {}}
-        write_labels(path, seq_id, grid.key, states, attrs)
-    consolidate(path)
+
+    def frame_of(s: int, _: str, i: int) -> Frame:
+        t = 10**9 * (10 * s + 1) + i * 55_555_555
+        cube = rng.integers(-99, 99, (*shape, 2)).astype(np.int16)
+        points = rng.normal(size=(5, 4)).astype(np.float32)
+        return Frame(cube, t, points, t, sensor_time=i, frame_counter=i)
+
+    write_dataset(
+        path,
+        rig,
+        {"drive-0000": ("train", 2), "drive-0001": ("val", 2)},
+        frame_of,
+        labels={grid: lambda *_: rng.integers(0, 4, grid.shape).astype(np.uint8)},
+        sources=[{"path": "drive.mcap", "format": "mcap", "size_bytes": 1, "sha256": "0" * 64}],
+    )
     return folder
 
 

@@ -11,7 +11,7 @@ import pytest
 from click.testing import CliRunner
 from rdbev_cli.main import cli
 from scipy.ndimage import map_coordinates
-from support.fakes import FakeDataset, FakeSequence, make_dataset, synthetic_states
+from support.fakes import FakeDataset, FakeSequence, fake_dataset, synthetic_states
 
 from rdbev_data import beamform as bf
 from rdbev_data.config import GridSpec, RadarConfig, RigConfig, default_rig
@@ -248,10 +248,10 @@ def test_cell_prior_equals_hand_count(tmp_path: Path) -> None:
 
 def test_cell_prior_needs_train_labels(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(3)
-    ds = make_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
+    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
     with pytest.raises(EvalError, match="no train sequences; the cell prior"):
         run_baseline(ds, 2.0, "cell-prior", tmp_path / "x.zarr")
-    ds = make_dataset(rng, small_grid, {"t": "train", "v": "val"}, n_frames=2)
+    ds = fake_dataset(rng, small_grid, {"t": "train", "v": "val"}, n_frames=2)
     ds.sequence("t").labels_by_res["2.0"][:] = 1
     with pytest.raises(EvalError, match="hold no M_sup cell"):
         run_baseline(ds, 2.0, "cell-prior", tmp_path / "x.zarr")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support.fakes import make_dataset
+from support.fakes import fake_dataset
 
 from rdbev_data.config import GridSpec, RadarConfig
 from rdbev_data.errors import EvalError, LabelError
@@ -23,7 +23,7 @@ from rdbev_data.eval.baselines import (
 
 def test_random_prior_ap_is_val_pos_frac(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(0)
-    ds = make_dataset(rng, small_grid, {"t1": "train", "t2": "train", "v": "val"}, n_frames=8)
+    ds = fake_dataset(rng, small_grid, {"t1": "train", "t2": "train", "v": "val"}, n_frames=8)
     out = run_baseline(ds, 2.0, "random-prior", tmp_path / "prior.zarr")
     preds = open_predictions(out)
     assert preds.sequence_ids() == ["v"]
@@ -78,7 +78,7 @@ def test_range_energy_frame_maps_gates_to_cells() -> None:
 
 def test_range_energy_run(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(2)
-    ds = make_dataset(rng, small_grid, {"t": "train", "v": "val"}, n_frames=20, cubes=True)
+    ds = fake_dataset(rng, small_grid, {"t": "train", "v": "val"}, n_frames=20, cubes=True)
     out = run_baseline(ds, "2.0", "range-energy", tmp_path / "e.zarr", split="all")
     preds = open_predictions(out)
     assert preds.sequence_ids() == ["t", "v"] and preds.split == "all"
@@ -97,20 +97,20 @@ def test_range_energy_run(tmp_path: Path, small_grid: GridSpec) -> None:
 
 def test_baseline_refusals(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(3)
-    ds = make_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
+    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
     with pytest.raises(EvalError, match="baseline 'oracle' is not one of"):
         run_baseline(ds, 2.0, "oracle", tmp_path / "x.zarr")
     with pytest.raises(EvalError, match="no train sequences; the random prior"):
         run_baseline(ds, 2.0, "random-prior", tmp_path / "x.zarr")
     with pytest.raises(EvalError, match="no sequences in split 'train'"):
         run_baseline(ds, 2.0, "range-energy", tmp_path / "x.zarr", split="train")
-    ds2 = make_dataset(rng, small_grid, {"t": "train", "v": "val"}, n_frames=2)
+    ds2 = fake_dataset(rng, small_grid, {"t": "train", "v": "val"}, n_frames=2)
     del ds2.sequence("t").labels_by_res["2.0"]
     with pytest.raises(
         LabelError, match="'t' has no labels at 2.0 m; build them with `rdbev labels"
     ):
         train_pos_frac(ds2, "2.0")
-    ds3 = make_dataset(rng, small_grid, {"t": "train"}, n_frames=2)
+    ds3 = fake_dataset(rng, small_grid, {"t": "train"}, n_frames=2)
     ds3.sequence("t").labels_by_res["2.0"][:] = 1
     with pytest.raises(EvalError, match="hold no M_sup cell"):
         train_pos_frac(ds3, "2.0")
@@ -118,7 +118,7 @@ def test_baseline_refusals(tmp_path: Path, small_grid: GridSpec) -> None:
 
 def test_label_grid_from_attrs_or_default(small_grid: GridSpec) -> None:
     rng = np.random.default_rng(4)
-    ds = make_dataset(rng, small_grid, {"v": "val"}, n_frames=1)
+    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=1)
     custom = GridSpec(res_m=2.0, x_max_m=40.0)
     ds.sequence("v").attrs_by_res["2.0"]["grid"] = custom.to_dict()
     assert label_grid(ds, "2.0") == custom

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from rdbev_cli.main import cli
-from support.fakes import FakeDataset, make_dataset
+from support.fakes import FakeDataset, fake_dataset
 
 from rdbev_data.config import GridSpec
 
@@ -17,7 +17,7 @@ from rdbev_data.config import GridSpec
 @pytest.fixture
 def fake_ds(monkeypatch: pytest.MonkeyPatch) -> FakeDataset:
     rng = np.random.default_rng(0)
-    ds = make_dataset(rng, GridSpec(res_m=2.0), {"t": "train", "v": "val"}, n_frames=10, cubes=True)
+    ds = fake_dataset(rng, GridSpec(res_m=2.0), {"t": "train", "v": "val"}, n_frames=10, cubes=True)
     monkeypatch.setattr("rdbev_data.store.open_dataset", lambda location, storage_options=None: ds)
     return ds
 

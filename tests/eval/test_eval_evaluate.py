@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import zarr
 from sklearn.metrics import average_precision_score
-from support.fakes import FakeDataset, make_dataset
+from support.fakes import FakeDataset, fake_dataset
 
 from rdbev_data.config import GridSpec
 from rdbev_data.errors import EvalError, LabelError
@@ -41,7 +41,7 @@ def _write(
 @pytest.mark.parametrize("dtype", ["float16", "float32"])
 def test_evaluate_matches_direct(tmp_path: Path, small_grid: GridSpec, dtype: str) -> None:
     rng = np.random.default_rng(0)
-    ds = make_dataset(rng, small_grid, {"t": "train", "v1": "val", "v2": "val"}, n_frames=70)
+    ds = fake_dataset(rng, small_grid, {"t": "train", "v1": "val", "v2": "val"}, n_frames=70)
     probs = _write(tmp_path / "p.zarr", ds, small_grid, rng, dtype)
     frames = []
     r = evaluate(ds, tmp_path / "p.zarr", 2.0)
@@ -74,11 +74,11 @@ def test_evaluate_matches_direct(tmp_path: Path, small_grid: GridSpec, dtype: st
 
 def test_mismatched_store(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(1)
-    ds = make_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
+    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
     _write(tmp_path / "p.zarr", ds, small_grid, rng)
     with pytest.raises(EvalError, match=r"predictions are for resolution 2.0 m, not 0.5 m"):
         evaluate(ds, tmp_path / "p.zarr", 0.5)
-    other = make_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
+    other = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
     other.dataset_id = "another-id"
     with pytest.raises(
         EvalError, match="made for dataset '0000.*but fake.zarr is dataset 'another-id'"
@@ -94,7 +94,7 @@ def test_mismatched_store(tmp_path: Path, small_grid: GridSpec) -> None:
 
 def test_missing_labels(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(2)
-    ds = make_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
+    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
     grid4 = GridSpec(res_m=4.0)
     with PredictionWriter(tmp_path / "p4.zarr", ds, grid4, PRODUCER) as w:
         w.write_sequence("v", [np.zeros(grid4.shape, np.float16)] * 2)
@@ -102,7 +102,7 @@ def test_missing_labels(tmp_path: Path, small_grid: GridSpec) -> None:
         LabelError, match=r"no labels at 4.0 m .*`rdbev labels fake.zarr --res 4.0`"
     ):
         evaluate(ds, tmp_path / "p4.zarr", 4.0)
-    ds2 = make_dataset(rng, small_grid, {"v": "val", "w": "val"}, n_frames=2)
+    ds2 = fake_dataset(rng, small_grid, {"v": "val", "w": "val"}, n_frames=2)
     _write(tmp_path / "p.zarr", ds2, small_grid, rng)
     del ds2.sequence("w").labels_by_res["2.0"]
     with pytest.raises(
@@ -113,7 +113,7 @@ def test_missing_labels(tmp_path: Path, small_grid: GridSpec) -> None:
 
 def test_label_shape_mismatch(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(3)
-    ds = make_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
+    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
     _write(tmp_path / "p.zarr", ds, small_grid, rng)
     ds.sequence("v").labels_by_res["2.0"] = np.zeros((2, 3, 3), np.uint8)
     with pytest.raises(EvalError, match=r"'v': labels at 2.0 m have shape \(2, 3, 3\)"):
@@ -122,7 +122,7 @@ def test_label_shape_mismatch(tmp_path: Path, small_grid: GridSpec) -> None:
 
 def test_missing_sequence_and_frames(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(4)
-    ds = make_dataset(rng, small_grid, {"v": "val", "w": "val"}, n_frames=3)
+    ds = fake_dataset(rng, small_grid, {"v": "val", "w": "val"}, n_frames=3)
     with PredictionWriter(tmp_path / "p.zarr", ds, small_grid, PRODUCER) as w:
         w.write_sequence("v", [np.zeros(small_grid.shape, np.float16)] * 3)
     with pytest.raises(EvalError, match=r"no predictions for sequence 'w' \(frames 0..2\)"):
@@ -142,7 +142,7 @@ def test_missing_sequence_and_frames(tmp_path: Path, small_grid: GridSpec) -> No
 
 def test_bad_values_in_store(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(5)
-    ds = make_dataset(rng, small_grid, {"v": "val"}, n_frames=70)
+    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=70)
     _write(tmp_path / "p.zarr", ds, small_grid, rng)
     arr = zarr.open_array(str(tmp_path / "p.zarr" / "sequences" / "v" / "prob"), mode="r+")
     arr[66, 7, 9] = np.nan
@@ -154,7 +154,7 @@ def test_bad_values_in_store(tmp_path: Path, small_grid: GridSpec) -> None:
 
 def test_store_dtype_mismatch(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(7)
-    ds = make_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
+    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
     _write(tmp_path / "p.zarr", ds, small_grid, rng, dtype="float32")
     root = zarr.open_group(str(tmp_path / "p.zarr"), mode="r+")
     record = dict(root.attrs["rdbev_predictions"])  # type: ignore[arg-type]
@@ -167,7 +167,7 @@ def test_store_dtype_mismatch(tmp_path: Path, small_grid: GridSpec) -> None:
 
 def test_bad_arguments(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(6)
-    ds = make_dataset(rng, small_grid, {"v": "val"}, n_frames=1)
+    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=1)
     _write(tmp_path / "p.zarr", ds, small_grid, rng)
     with pytest.raises(EvalError, match="no sequences in split 'train'"):
         evaluate(ds, tmp_path / "p.zarr", 2.0, split="train")

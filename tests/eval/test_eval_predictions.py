@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
-from support.fakes import make_dataset
+from support.fakes import fake_dataset
 
 from rdbev_data.config import GridSpec
 from rdbev_data.errors import EvalError
@@ -30,7 +30,7 @@ def _frames(rng: np.random.Generator, n: int, grid: GridSpec, dtype: str = "floa
 @pytest.mark.parametrize("dtype", ["float16", "float32"])
 def test_round_trip(tmp_path: Path, small_grid: GridSpec, dtype: str) -> None:
     rng = np.random.default_rng(0)
-    ds = make_dataset(rng, small_grid, {"a": "val", "b": "val"}, n_frames=70)
+    ds = fake_dataset(rng, small_grid, {"a": "val", "b": "val"}, n_frames=70)
     frames = {s: _frames(rng, 70, small_grid) for s in ("a", "b")}
     out = tmp_path / "p.zarr"
     with PredictionWriter(out, ds, small_grid, PRODUCER, dtype=dtype) as writer:
@@ -58,7 +58,7 @@ def test_round_trip(tmp_path: Path, small_grid: GridSpec, dtype: str) -> None:
 
 def test_split_inferred_mixed_or_given(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(1)
-    ds = make_dataset(rng, small_grid, {"a": "train", "b": "val"}, n_frames=2)
+    ds = fake_dataset(rng, small_grid, {"a": "train", "b": "val"}, n_frames=2)
     with PredictionWriter(tmp_path / "m.zarr", ds, small_grid, PRODUCER) as w:
         for s in ("a", "b"):
             w.write_sequence(s, _frames(rng, 2, small_grid, "float16"))
@@ -70,7 +70,7 @@ def test_split_inferred_mixed_or_given(tmp_path: Path, small_grid: GridSpec) -> 
 
 def test_failed_sequence_leaves_nothing_visible(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(2)
-    ds = make_dataset(rng, small_grid, {"a": "val"}, n_frames=100)
+    ds = fake_dataset(rng, small_grid, {"a": "val"}, n_frames=100)
     out = tmp_path / "p.zarr"
 
     def interrupted():  # type: ignore[no-untyped-def]
@@ -93,7 +93,7 @@ def test_failed_sequence_leaves_nothing_visible(tmp_path: Path, small_grid: Grid
 
 def test_frame_errors(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(3)
-    ds = make_dataset(rng, small_grid, {"a": "val"}, n_frames=3)
+    ds = fake_dataset(rng, small_grid, {"a": "val"}, n_frames=3)
     w = PredictionWriter(tmp_path / "p.zarr", ds, small_grid, PRODUCER)
     good = _frames(rng, 3, small_grid)
     with pytest.raises(EvalError, match=r"'a': 2 prediction frames given, the dataset has 3"):
@@ -121,7 +121,7 @@ def test_frame_errors(tmp_path: Path, small_grid: GridSpec) -> None:
 
 def test_writer_refusals(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(4)
-    ds = make_dataset(rng, small_grid, {"a": "val"}, n_frames=1)
+    ds = fake_dataset(rng, small_grid, {"a": "val"}, n_frames=1)
     with pytest.raises(EvalError, match="only be written to a local path"):
         PredictionWriter("s3://bucket/p.zarr", ds, small_grid, PRODUCER)
     with pytest.raises(EvalError, match="dtype 'float64' is not supported"):
@@ -157,7 +157,7 @@ def test_open_refusals(tmp_path: Path, small_grid: GridSpec) -> None:
     with pytest.raises(EvalError, match="not an rdbev predictions store"):
         open_predictions(tmp_path / "plain.zarr")
     rng = np.random.default_rng(5)
-    ds = make_dataset(rng, small_grid, {"a": "val"}, n_frames=1)
+    ds = fake_dataset(rng, small_grid, {"a": "val"}, n_frames=1)
     out = tmp_path / "p.zarr"
     PredictionWriter(out, ds, small_grid, PRODUCER).close()
     root = zarr.open_group(str(out), mode="r+")

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from rdbev_cli.main import cli
+from support.datasets import Frame, write_dataset
 
-from rdbev_data.config import GridSpec, RadarConfig, RigConfig, SplitConfig, SyncConfig
+from rdbev_data.config import GridSpec, RadarConfig, RigConfig
 from rdbev_data.errors import EvalError, LabelError
 from rdbev_data.eval import evaluate, open_predictions, range_energy_frame, run_baseline
-from rdbev_data.store import DatasetWriter, consolidate, open_dataset, write_labels
+from rdbev_data.store import open_dataset
 
 GRID = GridSpec(res_m=2.0)
 RIG = RigConfig(radar=RadarConfig(n_rx=2, n_range=120, n_doppler=4, rx_positions_m=(0.0, 0.002)))
@@ -28,18 +29,16 @@ def _states(rng: np.random.Generator) -> np.ndarray:
 
 def _build(path: Path, seed: int, splits: dict[str, str], n_frames: int = 6) -> None:
     rng = np.random.default_rng(seed)
-    writer = DatasetWriter(path, rig=RIG, sync=SyncConfig(), split=SplitConfig(), sources=[SOURCE])
-    for seq_id in splits:
-        with writer.sequence_writer(seq_id, SOURCE["path"]) as seq:
-            for i in range(n_frames):
-                t_ns = 1_000_000_000 + i * 100_000_000
-                cube = rng.integers(-300, 300, size=RIG.radar.cube_shape, dtype=np.int16)
-                seq.append(cube, t_ns, i, i, np.zeros((2, 4), np.float32), t_ns)
-    writer.finalize(splits, {})
-    attrs = {"grid": GRID.to_dict(), "label_config": {}, "stats": {}}
-    for seq_id in splits:
-        write_labels(path, seq_id, GRID.key, [_states(rng) for _ in range(n_frames)], attrs)
-    consolidate(path)
+
+    def frame_of(_: int, __: str, i: int) -> Frame:
+        t_ns = 1_000_000_000 + i * 100_000_000
+        cube = rng.integers(-300, 300, size=RIG.radar.cube_shape, dtype=np.int16)
+        return Frame(cube, t_ns, np.zeros((2, 4), np.float32), t_ns, sensor_time=i, frame_counter=i)
+
+    sequences = {seq_id: (split, n_frames) for seq_id, split in splits.items()}
+    write_dataset(
+        path, RIG, sequences, frame_of, labels={GRID: lambda *_: _states(rng)}, sources=[SOURCE]
+    )
 
 
 @pytest.fixture(scope="module")

@@ -3,6 +3,8 @@ pytest ``pythonpath`` puts ``tests/`` on ``sys.path``).
 
 - :mod:`support.logs`: the one log builder: synthetic raw logs in every container,
   through the project's encoders (also used by ``benchmarks/bench_ingest.py``);
+- :mod:`support.datasets`: the one dataset builder (a dataset on disk through the
+  store's writer, from a frame function and label functions);
 - :mod:`support.real_data`: where the real recordings are (``$RDBEV_TEST_DATA``);
 - :mod:`support.captures`: hand-built pcap/pcapng files and independent parsers of them;
 - :mod:`support.radar`: cube frames and SMS datagram streams;

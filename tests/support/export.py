@@ -8,8 +8,9 @@ from typing import Any
 import numpy as np
 import zarr
 
-from rdbev_data.config import GridSpec, RadarConfig, RigConfig, SplitConfig, SyncConfig
-from rdbev_data.store import DatasetWriter, consolidate, write_labels
+from rdbev_data.config import GridSpec, RadarConfig, RigConfig
+from support.datasets import Frame, StatesOf
+from support.datasets import write_dataset as write_labelled
 
 CUBE_SHAPE = (2, 8, 8, 4, 2)
 SOURCES = [{"path": "logs/drive.mcap", "format": "mcap", "size_bytes": 99, "sha256": "cd" * 32}]
@@ -50,24 +51,30 @@ def state(seed: int, i: int, grid: GridSpec) -> np.ndarray:
 
 
 def write_dataset(path: Path) -> Path:
-    writer = DatasetWriter(path, rig=rig(), sync=SyncConfig(), split=SplitConfig(), sources=SOURCES)
-    for seq_id, (seed, n, _, _) in SEQUENCES.items():
-        with writer.sequence_writer(seq_id, source="logs/drive.mcap") as seq:
-            for i in range(n):
-                seq.append(
-                    **frame(seed, i), extra={"missing_fraction": 0.5 * i, "partial": i % 2 == 0}
-                )
-    writer.finalize({k: v[2] for k, v in SEQUENCES.items()}, {"frames_paired": 28})
-    for seq_id, (seed, n, _, grids) in SEQUENCES.items():
-        for grid in grids:
-            attrs = {
-                "grid": grid.to_dict(),
-                "label_config": {"ground": "height"},
-                "stats": {"seq": seq_id},
-            }
-            write_labels(path, seq_id, grid.key, (state(seed, i, grid) for i in range(n)), attrs)
-    consolidate(path)
-    return path
+    seeds = {seq_id: seed for seq_id, (seed, *_) in SEQUENCES.items()}
+
+    def frame_of(_: int, seq_id: str, i: int) -> Frame:
+        extra = {"missing_fraction": 0.5 * i, "partial": i % 2 == 0}
+        return Frame(**frame(seeds[seq_id], i), extra=extra)
+
+    def states_of(grid: GridSpec) -> StatesOf:
+        return lambda _, seq_id, i: state(seeds[seq_id], i, grid)
+
+    return write_labelled(
+        path,
+        rig(),
+        {seq_id: (split, n) for seq_id, (_, n, split, _) in SEQUENCES.items()},
+        frame_of,
+        labels={grid: states_of(grid) for grid in (GRID_5, GRID_4)},
+        labelled=lambda seq_id, grid: grid in SEQUENCES[seq_id][3],
+        attrs=lambda grid, seq_id: {
+            "grid": grid.to_dict(),
+            "label_config": {"ground": "height"},
+            "stats": {"seq": seq_id},
+        },
+        sources=SOURCES,
+        stats={"frames_paired": 28},
+    )
 
 
 def open_copy(path: Path, zarr_format: int = 2) -> zarr.Group:

@@ -83,7 +83,7 @@ def synthetic_states(
     return np.where(inside[None], states, 0).astype(np.uint8)
 
 
-def make_dataset(
+def fake_dataset(
     rng: np.random.Generator,
     grid: GridSpec,
     splits: dict[str, str],

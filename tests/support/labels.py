@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rdbev_data.config import GridSpec, LabelConfig, RadarConfig, RigConfig, SplitConfig, SyncConfig
+from rdbev_data.config import GridSpec, LabelConfig, RadarConfig, RigConfig
 from rdbev_data.labels import (
     bin_table,
     compose_states,
@@ -19,7 +19,7 @@ from rdbev_data.labels import (
     ray_ends,
     scan_points,
 )
-from rdbev_data.store import DatasetWriter
+from support.datasets import Frame, write_dataset
 from support.real_data import VLS128_BAG, real_file
 
 
@@ -165,18 +165,12 @@ def scene(seq: int, i: int) -> np.ndarray:
 
 def write_labels_dataset(path: Path) -> Path:
     rig = RigConfig(radar=RadarConfig(n_range=CUBE_SHAPE[2], n_doppler=CUBE_SHAPE[3]))
-    writer = DatasetWriter(path, rig=rig, sync=SyncConfig(), split=SplitConfig(), sources=SOURCES)
-    for seq, (seq_id, (n, _)) in enumerate(SEQUENCES.items()):
-        with writer.sequence_writer(seq_id, source="logs/drive.mcap") as seq_writer:
-            for i in range(n):
-                t = 10**9 + seq * 10**10 + i * 10**8
-                seq_writer.append(
-                    cube=np.zeros(CUBE_SHAPE, np.int16),
-                    radar_time_ns=t,
-                    sensor_time=i,
-                    frame_counter=i,
-                    points=scene(seq, i),
-                    lidar_time_ns=t,
-                )
-    writer.finalize({seq_id: split for seq_id, (_, split) in SEQUENCES.items()}, {})
-    return path
+
+    def frame_of(seq: int, _: str, i: int) -> Frame:
+        t = 10**9 + seq * 10**10 + i * 10**8
+        points = scene(seq, i)
+        cube = np.zeros(CUBE_SHAPE, np.int16)
+        return Frame(cube, t, points, t, sensor_time=i, frame_counter=i)
+
+    sequences = {seq_id: (split, n) for seq_id, (n, split) in SEQUENCES.items()}
+    return write_dataset(path, rig, sequences, frame_of, sources=SOURCES)

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rdbev_data.config import GridSpec, RadarConfig, RigConfig, SplitConfig, SyncConfig
-from rdbev_data.store import DatasetWriter, consolidate, write_labels
+from rdbev_data.config import GridSpec, RadarConfig, RigConfig
+from support.datasets import Frame, StatesOf, write_dataset
 
 SOURCE = {"path": "synthetic.mcap", "format": "mcap", "size_bytes": 0, "sha256": "0" * 64}
 
@@ -65,24 +65,25 @@ def make_dataset(
     rig = rig or small_rig()
     sequences = sequences or {"seq-a": ("train", 6), "seq-b": ("train", 4), "seq-c": ("val", 4)}
     rng = np.random.default_rng(seed)
-    writer = DatasetWriter(path, rig=rig, sync=SyncConfig(), split=SplitConfig(), sources=[SOURCE])
-    targets: dict[str, list[tuple[float, float]]] = {}
-    k = 0
-    for seq_id, (_, n_frames) in sequences.items():
-        targets[seq_id] = []
-        with writer.sequence_writer(seq_id, SOURCE["path"], expected_frames=n_frames) as seq:
-            for i in range(n_frames):
-                cube, range_m, az = _frame(rng, rig, k)
-                k += 1
-                t = 1_000_000_000 + i * 100_000_000
-                points = np.zeros((3, 4), np.float32)
-                seq.append(cube, t, i, i, points, t)
-                targets[seq_id].append((range_m, az))
-    writer.finalize({s: split for s, (split, _) in sequences.items()}, {})
-    for res in resolutions:
-        grid = GridSpec(res_m=res)
-        for seq_id, frames in targets.items():
-            states = (_states(grid, r, a) for r, a in frames)
-            write_labels(path, seq_id, grid.key, states, {"grid": grid.to_dict(), "stats": {}})
-    consolidate(path)
-    return path
+    targets: dict[str, list[tuple[float, float]]] = {s: [] for s in sequences}
+
+    def frame_of(_: int, seq_id: str, i: int) -> Frame:
+        cube, range_m, az = _frame(rng, rig, sum(len(v) for v in targets.values()))
+        targets[seq_id].append((range_m, az))
+        t = 1_000_000_000 + i * 100_000_000
+        return Frame(cube, t, np.zeros((3, 4), np.float32), t, sensor_time=i, frame_counter=i)
+
+    def states_of(grid: GridSpec) -> StatesOf:
+        return lambda _, seq_id, i: _states(grid, *targets[seq_id][i])
+
+    grids = [GridSpec(res_m=res) for res in resolutions]
+    return write_dataset(
+        path,
+        rig,
+        sequences,
+        frame_of,
+        labels={grid: states_of(grid) for grid in grids},
+        attrs=lambda grid, _: {"grid": grid.to_dict(), "stats": {}},
+        sources=[SOURCE],
+        expected_frames=True,
+    )

@@ -8,8 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from rdbev_data.config import GridSpec, RadarConfig, RigConfig, SplitConfig, SyncConfig
-from rdbev_data.store import DatasetWriter, consolidate, write_labels
+from rdbev_data.config import GridSpec, RadarConfig, RigConfig
+from support.datasets import Frame
+from support.datasets import write_dataset as build_dataset
 
 CUBE_SHAPE = (2, 8, 16, 8, 2)
 SOURCES = [{"path": "logs/drive.mcap", "format": "mcap", "size_bytes": 1234, "sha256": "ab" * 32}]
@@ -52,19 +53,18 @@ def write_dataset(
     sequences: dict[str, tuple[int, int, str]] = SEQUENCES,
     labels: bool = True,
 ) -> Path:
-    writer = DatasetWriter(path, rig=rig, sync=SyncConfig(), split=SplitConfig(), sources=SOURCES)
-    for seq_id, (seq, n, _) in sequences.items():
-        with writer.sequence_writer(seq_id, source="logs/drive.mcap") as seq_writer:
-            for i in range(n):
-                seq_writer.append(**frame(seq, i), extra={"missing_fraction": 0.01 * i})
-    writer.finalize({k: v[2] for k, v in sequences.items()}, {"frames_paired": 25})
-    if labels:
-        for seq_id, (seq, n, _) in sequences.items():
-            write_labels(
-                path, seq_id, GRID.key, (label_state(seq, i) for i in range(n)), label_attrs()
-            )
-        consolidate(path)
-    return path
+    """``sequences``: id -> (seed of :func:`frame`, frames, split)."""
+    seeds = {seq_id: seed for seq_id, (seed, _, _) in sequences.items()}
+    return build_dataset(
+        path,
+        rig,
+        {seq_id: (split, n) for seq_id, (_, n, split) in sequences.items()},
+        lambda _, seq_id, i: Frame(**frame(seeds[seq_id], i), extra={"missing_fraction": 0.01 * i}),
+        labels={GRID: lambda _, seq_id, i: label_state(seeds[seq_id], i)} if labels else None,
+        attrs=lambda grid, _: label_attrs(grid),
+        sources=SOURCES,
+        stats={"frames_paired": 25},
+    )
 
 
 def flip_byte_in_chunk(shard: Path, chunk: int, chunks_per_shard: int) -> None:

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.datasets import Frame, write_dataset
 
-from rdbev_data.config import GridSpec, RadarConfig, RigConfig, SplitConfig, SyncConfig
+from rdbev_data.config import GridSpec, RadarConfig, RigConfig
 from rdbev_data.eval import PredictionWriter
-from rdbev_data.store import DatasetWriter, consolidate, open_dataset, write_labels
+from rdbev_data.store import open_dataset
 
 GRID = GridSpec(res_m=2.0)
 RIG = RigConfig(
@@ -45,28 +46,30 @@ def view_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     labels); radar and LiDAR times differ frame by frame."""
     path = tmp_path_factory.mktemp("view") / "drive.zarr"
     rng = np.random.default_rng(7)
-    writer = DatasetWriter(path, rig=RIG, sync=SyncConfig(), split=SplitConfig(), sources=[SOURCE])
-    for seq_id, n in FRAMES.items():
-        radar, lidar = _times(seq_id, n)
-        with writer.sequence_writer(seq_id, SOURCE["path"]) as seq:
-            for i in range(n):
-                cube = rng.integers(-900, 900, size=RIG.radar.cube_shape, dtype=np.int16)
-                pts = np.column_stack(
-                    [
-                        rng.uniform(-5, 65, 40 + i),
-                        rng.uniform(-40, 40, 40 + i),
-                        rng.uniform(-2, 2, 40 + i),
-                        rng.uniform(0, 1, 40 + i),
-                    ]
-                ).astype(np.float32)
-                seq.append(cube, int(radar[i]), i, i, pts, int(lidar[i]))
-    writer.finalize({"seq-a": "val", "seq-b": "train"}, {})
-    states = [rng.integers(0, 4, size=GRID.shape).astype(np.uint8) for _ in range(FRAMES["seq-a"])]
-    write_labels(
-        path, "seq-a", GRID.key, states, {"grid": GRID.to_dict(), "label_config": {}, "stats": {}}
+    times = {seq_id: _times(seq_id, n) for seq_id, n in FRAMES.items()}
+
+    def frame_of(_: int, seq_id: str, i: int) -> Frame:
+        radar, lidar = times[seq_id]
+        cube = rng.integers(-900, 900, size=RIG.radar.cube_shape, dtype=np.int16)
+        pts = np.column_stack(
+            [
+                rng.uniform(-5, 65, 40 + i),
+                rng.uniform(-40, 40, 40 + i),
+                rng.uniform(-2, 2, 40 + i),
+                rng.uniform(0, 1, 40 + i),
+            ]
+        ).astype(np.float32)
+        return Frame(cube, int(radar[i]), pts, int(lidar[i]), sensor_time=i, frame_counter=i)
+
+    return write_dataset(
+        path,
+        RIG,
+        {"seq-a": ("val", FRAMES["seq-a"]), "seq-b": ("train", FRAMES["seq-b"])},
+        frame_of,
+        labels={GRID: lambda *_: rng.integers(0, 4, size=GRID.shape).astype(np.uint8)},
+        labelled=lambda seq_id, _: seq_id == "seq-a",
+        sources=[SOURCE],
     )
-    consolidate(path)
-    return path
 
 
 def _write_preds(dataset: Path, out: Path, name: str, seed: int) -> Path:

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from rdbev_cli.main import cli
+from support.datasets import Frame, write_dataset
 
-from rdbev_data.config import GridSpec, RadarConfig, RigConfig, SplitConfig, SyncConfig
+from rdbev_data.config import GridSpec, RadarConfig, RigConfig
 from rdbev_data.eval import run_baseline
-from rdbev_data.store import DatasetWriter, consolidate, open_dataset, write_labels
+from rdbev_data.store import open_dataset
 from rdbev_data.viz import STATE_COLOURS, draw_frame, parse_frame_ref, rd_magnitude_db, state_rgb
 
 pytest.importorskip("matplotlib")
@@ -26,19 +27,20 @@ SOURCE = {"path": "fake.mcap", "format": "mcap", "size_bytes": 1, "sha256": "0" 
 def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("viz") / "drive.zarr"
     rng = np.random.default_rng(0)
-    writer = DatasetWriter(path, rig=RIG, sync=SyncConfig(), split=SplitConfig(), sources=[SOURCE])
-    with writer.sequence_writer("seq-a", SOURCE["path"]) as seq:
-        for i in range(3):
-            cube = rng.integers(-300, 300, size=RIG.radar.cube_shape, dtype=np.int16)
-            pts = rng.uniform(-20, 40, size=(50, 4)).astype(np.float32)
-            seq.append(cube, 10**9 + i, i, i, pts, 10**9 + i)
-    writer.finalize({"seq-a": "val"}, {})
-    states = [rng.integers(0, 4, size=GRID.shape).astype(np.uint8) for _ in range(3)]
-    write_labels(
-        path, "seq-a", GRID.key, states, {"grid": GRID.to_dict(), "label_config": {}, "stats": {}}
+
+    def frame_of(_: int, __: str, i: int) -> Frame:
+        cube = rng.integers(-300, 300, size=RIG.radar.cube_shape, dtype=np.int16)
+        pts = rng.uniform(-20, 40, size=(50, 4)).astype(np.float32)
+        return Frame(cube, 10**9 + i, pts, 10**9 + i, sensor_time=i, frame_counter=i)
+
+    return write_dataset(
+        path,
+        RIG,
+        {"seq-a": ("val", 3)},
+        frame_of,
+        labels={GRID: lambda *_: rng.integers(0, 4, size=GRID.shape).astype(np.uint8)},
+        sources=[SOURCE],
     )
-    consolidate(path)
-    return path
 
 
 def test_state_colours_are_the_papers() -> None:
