@@ -78,15 +78,8 @@ def write_dataset(
         with writer.sequence_writer(seq_id, sources[0]["path"], expected_frames=expected) as seq:
             for i in range(n_frames):
                 f = frame(number, seq_id, i)
-                seq.append(
-                    cube=f.cube,
-                    radar_time_ns=f.radar_time_ns,
-                    sensor_time=f.sensor_time,
-                    frame_counter=f.frame_counter,
-                    points=f.points,
-                    lidar_time_ns=f.lidar_time_ns,
-                    **({"extra": f.extra} if f.extra else {}),
-                )
+                times = (f.radar_time_ns, f.sensor_time, f.frame_counter)
+                seq.append(f.cube, *times, f.points, f.lidar_time_ns, f.extra or None)
     writer.finalize({s: split for s, (split, _) in sequences.items()}, stats or {})
     if labels:
         for grid, states_of in labels.items():
