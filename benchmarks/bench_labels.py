@@ -75,10 +75,11 @@ from rdbev_data.store import _appender as store_appender  # noqa: E402
 from rdbev_data.store import _reader as store_reader  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "tests" / "labels"))
-sys.path.insert(0, str(REPO / "tests"))
-from reference import ref_label_frame  # noqa: E402
+sys.path.insert(0, str(REPO / "tests"))  # support.real_data
+sys.path.insert(0, str(REPO))  # the kernels' numpy twin, tests/labels/reference.py
 from support.real_data import VLS128_BAG, missing_reason, real_data_dir  # noqa: E402
+
+from tests.labels.reference import ref_label_frame  # noqa: E402
 
 BAG = real_data_dir() / VLS128_BAG
 

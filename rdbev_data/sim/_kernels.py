@@ -8,8 +8,9 @@ tabulated on ``oversample`` fractional positions per bin, so a scatterer is plac
 from the noise floor (:func:`patch_half_widths`), which keeps strong targets' sidelobes
 over the whole cube and weak clutter's responses small.
 
-:func:`accumulate_patches` (numba) and :func:`accumulate_patches_reference` (numpy) do
-the same float32 operations in the same order, so their results are identical.
+:func:`accumulate_patches` (numba) does the same float32 operations in the same order
+as its plain-numpy twin in the tests (``tests/sim/reference.py``), so their results
+are identical.
 """
 
 from __future__ import annotations
@@ -22,10 +23,8 @@ import numpy as np
 __all__ = [
     "ResponseTable",
     "accumulate_patches",
-    "accumulate_patches_reference",
     "floor_fraction",
     "quantize_cube",
-    "quantize_cube_reference",
     "hann_response",
     "patch_half_widths",
 ]
@@ -142,45 +141,6 @@ def accumulate_patches(
                     cube_im[k, r, c] += ar * kd_im[j] + ai * kd_re[j]
 
 
-def accumulate_patches_reference(
-    cube_re,
-    cube_im,
-    w_re,
-    w_im,
-    r_floor,
-    r_frac,
-    r_lo,
-    r_hi,
-    d_floor,
-    d_frac,
-    d_lo,
-    d_n,
-    tr_re,
-    tr_im,
-    tr_half,
-    td_re,
-    td_im,
-    td_half,
-) -> None:
-    """Plain-numpy twin of :func:`accumulate_patches` (same float32 operations)."""
-    n_d = cube_re.shape[2]
-    for s in range(w_re.shape[1]):
-        offs = np.arange(d_lo[s], d_lo[s] + d_n[s])
-        kd_re = td_re[d_frac[s], offs + td_half]
-        kd_im = td_im[d_frac[s], offs + td_half]
-        cols = (d_floor[s] + offs) % n_d
-        rows = np.arange(r_lo[s], r_hi[s])
-        m = rows - r_floor[s] + tr_half
-        kr, ki = tr_re[r_frac[s], m], tr_im[r_frac[s], m]
-        wr, wi = w_re[:, s][:, None], w_im[:, s][:, None]
-        ar = wr * kr - wi * ki  # (n_ch, nr)
-        ai = wr * ki + wi * kr
-        ar, ai = ar[:, :, None], ai[:, :, None]
-        idx = (slice(None), rows[:, None], cols[None, :])
-        cube_re[idx] += ar * kd_re - ai * kd_im
-        cube_im[idx] += ar * kd_im + ai * kd_re
-
-
 def floor_fraction(x: np.ndarray, oversample: int) -> tuple[np.ndarray, np.ndarray]:
     """Integer part and fractional index (0..oversample-1) of positions, rounded to the
     nearest 1/oversample."""
@@ -213,15 +173,4 @@ def quantize_cube(re, im, noise_re, noise_im, noise_scale, limit, out):
                         clipped += 1
                         v = lim if v > 0 else -lim
                     out[k, r, d, part] = np.int16(v)
-    return clipped, largest
-
-
-def quantize_cube_reference(re, im, noise_re, noise_im, noise_scale, limit, out):
-    """Plain-numpy twin of :func:`quantize_cube`."""
-    scale = np.float32(noise_scale)
-    values = np.stack([np.rint(re + scale * noise_re), np.rint(im + scale * noise_im)], -1)
-    a = np.abs(values)
-    clipped = int(np.count_nonzero(a > np.float32(limit)))
-    largest = float(a.max()) if a.size else 0.0
-    out[...] = np.clip(values, -limit, limit).astype(np.int16)
     return clipped, largest

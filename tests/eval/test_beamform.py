@@ -25,14 +25,9 @@ from rdbev_data.errors import ConfigError, EvalError
 from rdbev_data.eval.bands import cell_polar
 from rdbev_data.sim._radar import RadarModel, RadarSimOptions
 
+from .reference import reference_power
+
 SMALL = RadarConfig(n_range=64, n_doppler=16)
-
-
-def reference_power(cube: np.ndarray, steering: np.ndarray, chirps: list[int]) -> np.ndarray:
-    """Plain numpy: sum over chirps and Doppler of |a^H x|^2, in complex128."""
-    x = cube[..., 0].astype(np.float64) + 1j * cube[..., 1].astype(np.float64)
-    beams = np.einsum("kn,cnrd->ckrd", steering.conj().astype(np.complex128), x[chirps])
-    return (np.abs(beams) ** 2).sum(axis=(0, 3)).T
 
 
 def point_target_cube(radar: RadarConfig, azimuth_deg: float, range_m: float) -> np.ndarray:

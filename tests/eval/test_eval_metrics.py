@@ -23,6 +23,8 @@ from rdbev_data.eval.metrics import (
     pr_curve,
 )
 
+from .reference import histograms_reference
+
 
 def _row(values: list[float], dtype: type = np.float16) -> np.ndarray:
     return np.array(values, dtype=dtype)[None, None, :]
@@ -269,30 +271,6 @@ def test_blocks_equal_frame_by_frame() -> None:
 # --- kernel vs plain numpy reference --------------------------------------------------
 
 
-def _reference(probs, states, cell_bands, n_bands, binning):  # type: ignore[no-untyped-def]
-    """np.bincount per mask: the definition the numba kernel must match exactly."""
-    n_bins = binning.n_bins
-    bins = binning.bins_of(probs).reshape(-1)
-    s = states.reshape(-1)
-    cb = np.broadcast_to(cell_bands.reshape(1, -1), states.reshape(states.shape[0], -1).shape)
-    cb = cb.reshape(-1).astype(np.int64)
-    hist = np.zeros((3 + 2 * n_bands, n_bins), np.int64)
-    hist[0] = np.bincount(bins[s == 2], minlength=n_bins)
-    hist[1] = np.bincount(bins[s == 3], minlength=n_bins)
-    hist[2] = np.bincount(bins[s == 1], minlength=n_bins)
-    for b in range(n_bands):
-        inside = (cb >> b) & 1 == 1
-        hist[3 + 2 * b] = np.bincount(bins[inside & (s == 2)], minlength=n_bins)
-        hist[4 + 2 * b] = np.bincount(bins[inside & (s == 3)], minlength=n_bins)
-    sup = s >= 2
-    raw = binning.raw_bits(probs).reshape(-1).astype(np.int64)
-    raw[raw == binning.neg_zero_bits] = 0
-    low = raw & ((1 << binning.shift) - 1)
-    pairs = np.unique(np.stack([bins[sup], low[sup]]), axis=1)
-    mixed = np.bincount(pairs[0], minlength=n_bins) > 1
-    return hist, mixed
-
-
 @pytest.mark.parametrize("binning", [FLOAT16, FLOAT32])
 def test_kernel_matches_numpy_reference(binning) -> None:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(6)
@@ -306,7 +284,7 @@ def test_kernel_matches_numpy_reference(binning) -> None:  # type: ignore[no-unt
     states = rng.integers(0, 4, (k, *grid.shape)).astype(np.uint8)
     acc = EvalAccumulator(grid.shape, bands=PAPER_BANDS, cell_bands=cell_bands, binning=binning)
     acc.update(probs, states)
-    hist, mixed = _reference(probs, states, cell_bands, len(PAPER_BANDS), binning)
+    hist, mixed = histograms_reference(probs, states, cell_bands, len(PAPER_BANDS), binning)
     assert np.array_equal(acc.hist, hist)
     assert np.array_equal(acc.mixed, mixed)
     assert (binning is FLOAT32) == bool(mixed.any())

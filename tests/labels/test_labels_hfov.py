@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from reference import ref_bins, ref_hfov
 from support.labels import random_cloud
 
 from rdbev_data.config import GridSpec, LabelConfig, RadarConfig
@@ -17,6 +16,8 @@ from rdbev_data.labels import (
     label_frame,
     radar_polar_grid,
 )
+
+from .reference import ref_bins, ref_hfov
 
 RIGS = [
     RadarConfig(),

@@ -6,15 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from reference import (
-    ref_bins,
-    ref_compose,
-    ref_ground_mask,
-    ref_label_frame,
-    ref_march,
-    ref_ray_ends,
-    ref_scan,
-)
 from support.labels import kernel_label, kernel_scan, random_cloud
 
 from rdbev_data.config import GridSpec, LabelConfig
@@ -25,6 +16,16 @@ from rdbev_data.labels import (
     ground_mask,
     march_rays,
     ray_ends,
+)
+
+from .reference import (
+    ref_bins,
+    ref_compose,
+    ref_ground_mask,
+    ref_label_frame,
+    ref_march,
+    ref_ray_ends,
+    ref_scan,
 )
 
 GRIDS = [

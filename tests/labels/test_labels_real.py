@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from reference import ref_label_frame
 from support.labels import kernel_label, vls128_scans
 
 from rdbev_data.config import GridSpec, LabelConfig, RadarConfig
 from rdbev_data.labels import FrameLabeler, hfov_mask, label_frame
+
+from .reference import ref_label_frame
 
 
 @pytest.fixture(scope="module")

@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from support.radar import crc16_bitwise, fill_ranges_reference, scatter_copy_reference
 
 from rdbev_data.radar import CubeHeader, crc16_batch, crc16_ccitt_false, decode_cube_bytes
 from rdbev_data.radar._crc import CRC16_TABLE
 from rdbev_data.radar._cube import wire_layout
 from rdbev_data.radar._kernels import decode_pieces, fill_ranges, scatter_copy
+
+from .reference import crc16_bitwise, fill_ranges_reference, scatter_copy_reference
 
 
 def test_crc_check_value():

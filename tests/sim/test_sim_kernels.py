@@ -10,13 +10,13 @@ from hypothesis import strategies as st
 from rdbev_data.sim._kernels import (
     ResponseTable,
     accumulate_patches,
-    accumulate_patches_reference,
     floor_fraction,
     hann_response,
     patch_half_widths,
     quantize_cube,
-    quantize_cube_reference,
 )
+
+from .reference import accumulate_patches_reference, quantize_cube_reference
 
 
 @pytest.mark.parametrize("n", [32, 128, 256])

@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 import zarr
-
-from rdbev_data.config import GridSpec, RadarConfig, RigConfig
 from support.datasets import Frame, StatesOf
 from support.datasets import write_dataset as write_labelled
+
+from rdbev_data.config import GridSpec, RadarConfig, RigConfig
 
 CUBE_SHAPE = (2, 8, 8, 4, 2)
 SOURCES = [{"path": "logs/drive.mcap", "format": "mcap", "size_bytes": 99, "sha256": "cd" * 32}]

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from support.captures import Section, build_pcapng, udp_frame
 
 from rdbev_data.config import default_rig, load_rig, rig_from_dict, rig_to_dict, rig_to_toml
 from rdbev_data.errors import RdbevError
@@ -46,7 +47,6 @@ from rdbev_data.radar import (
 )
 from rdbev_data.records import BinProperties, CubeFrame, StreamKind
 from rdbev_data.sources import LogWriter, encode_packet_cdr, open_log
-from support.captures import Section, build_pcapng, udp_frame
 
 Op = tuple[int, int, int]
 N_OPS = 9

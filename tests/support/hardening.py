@@ -16,10 +16,6 @@ from pathlib import Path
 import numpy as np
 from click.testing import CliRunner, Result
 from rdbev_cli.main import cli
-
-from rdbev_data.config import rig_to_toml  # noqa: F401
-from rdbev_data.sources import LogWriter, open_log
-from rdbev_data.store import open_dataset
 from support.captures import Section, build_pcapng
 from support.logs import (  # noqa: F401 (re-exported for the hardening tests)
     LIDAR_TOPIC,
@@ -34,6 +30,10 @@ from support.logs import (  # noqa: F401 (re-exported for the hardening tests)
     write_rig,
     write_timed_log,
 )
+
+from rdbev_data.config import rig_to_toml  # noqa: F401
+from rdbev_data.sources import LogWriter, open_log
+from rdbev_data.store import open_dataset
 
 __all__ = [
     "LIDAR_TOPIC",

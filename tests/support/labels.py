@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.datasets import Frame, write_dataset
+from support.real_data import VLS128_BAG, real_file
 
 from rdbev_data.config import GridSpec, LabelConfig, RadarConfig, RigConfig
 from rdbev_data.labels import (
@@ -19,8 +21,6 @@ from rdbev_data.labels import (
     ray_ends,
     scan_points,
 )
-from support.datasets import Frame, write_dataset
-from support.real_data import VLS128_BAG, real_file
 
 
 def kernel_scan(

@@ -14,9 +14,9 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from support.datasets import Frame, StatesOf, write_dataset
 
 from rdbev_data.config import GridSpec, RadarConfig, RigConfig
-from support.datasets import Frame, StatesOf, write_dataset
 
 SOURCE = {"path": "synthetic.mcap", "format": "mcap", "size_bytes": 0, "sha256": "0" * 64}
 

@@ -7,10 +7,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from rdbev_data.config import GridSpec, RadarConfig, RigConfig
 from support.datasets import Frame
 from support.datasets import write_dataset as build_dataset
+
+from rdbev_data.config import GridSpec, RadarConfig, RigConfig
 
 CUBE_SHAPE = (2, 8, 16, 8, 2)
 SOURCES = [{"path": "logs/drive.mcap", "format": "mcap", "size_bytes": 1234, "sha256": "ab" * 32}]

@@ -7,13 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import GRID, RIG
 from support.recordings import grid_field, read_mcap
 
 from rdbev_data import beamform as bf
 from rdbev_data.eval import open_predictions
 from rdbev_data.store import open_dataset
 from rdbev_data.view import OUTSIDE_GRID, rd_magnitude_db, write_view
+
+from .conftest import GRID, RIG
 
 pytest.importorskip("foxglove")
 pytest.importorskip("mcap_protobuf")

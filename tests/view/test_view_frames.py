@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import GRID, RIG
 
 from rdbev_data.config import RadarConfig
 from rdbev_data.errors import DatasetError, EvalError
@@ -20,6 +19,8 @@ from rdbev_data.view import (
     rd_magnitude_db,
 )
 from rdbev_data.viz import rd_magnitude_db as viz_rd_db
+
+from .conftest import GRID, RIG
 
 
 @pytest.mark.parametrize(

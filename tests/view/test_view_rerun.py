@@ -7,13 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import GRID, RIG
 from support.recordings import grid_map_array, read_rrd, tensor_array
 
 from rdbev_data import beamform as bf
 from rdbev_data.store import open_dataset
 from rdbev_data.view import rd_magnitude_db, write_view
 from rdbev_data.viz import STATE_COLOURS
+
+from .conftest import GRID, RIG
 
 pytest.importorskip("rerun")
 

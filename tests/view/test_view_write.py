@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import GRID
 from rdbev_cli.main import cli
 from support.recordings import read_mcap, read_rrd
 
@@ -31,6 +30,8 @@ from rdbev_data.view import (
     viewer_command,
     write_view,
 )
+
+from .conftest import GRID
 
 pytest.importorskip("rerun")
 pytest.importorskip("foxglove")
