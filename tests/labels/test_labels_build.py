@@ -11,7 +11,6 @@ from typing import Any
 import numpy as np
 import pytest
 import zarr
-from reference import ref_label_frame
 from support.labels import SEQUENCES, SOURCES
 
 from rdbev_data import __version__
@@ -31,6 +30,8 @@ from rdbev_data.store import (
 )
 from rdbev_data.store._direct import RowSource
 from rdbev_data.store._direct_write import ShardWriter
+
+from .reference import ref_label_frame
 
 MakeDataset = Callable[..., Path]
 
