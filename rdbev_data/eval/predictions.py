@@ -56,6 +56,7 @@ from ..config import GridSpec, format_res
 from ..errors import DatasetError, DatasetNotFoundError, EvalError
 from ..store import consolidate
 from ..store._remote import StoreHandle, is_url
+from ..store._retry import RemoteReadError
 
 __all__ = [
     "PREDICTIONS_FORMAT",
@@ -455,6 +456,8 @@ def _open_root(handle: StoreHandle, location: str) -> zarr.Group:
         return handle.root()
     except DatasetNotFoundError:
         raise _not_found(location) from None
+    except RemoteReadError:
+        raise
     except DatasetError:
         if handle.is_remote:
             raise EvalError(

@@ -19,6 +19,7 @@ from ._labels_io import write_labels
 from ._layout import FORMAT_NAME, FORMAT_VERSION, LIMITS, Limits, parse_label_key, parse_sequence_id
 from ._reader import Dataset, SequenceInfo, SequenceReader, open_dataset
 from ._remote import parse_storage_options
+from ._retry import RemoteReadError, RetryPolicy
 from ._schemas import load_schema
 from ._validate import dataset_warnings, validate_dataset
 from ._writer import DatasetWriter, SequenceWriter
@@ -32,6 +33,8 @@ __all__ = [
     "DatasetCorruptError",
     "DatasetWriter",
     "Limits",
+    "RemoteReadError",
+    "RetryPolicy",
     "SequenceInfo",
     "SequenceReader",
     "SequenceWriter",

@@ -10,12 +10,14 @@ small requests (a range probe and the root ``zarr.json``) plus one for
 ``index.parquet`` (on S3, s3fs adds a HEAD before each whole-object read: five).
 Shards are read with HTTP range requests; a server that ignores ranges
 (``python -m http.server`` does) is detected by the probe and served by fetching
-whole shard files, keeping the last two in memory.  Remote datasets are read-only:
-write locally, then upload the folder.
+whole shard files, keeping the last two in memory.  Every remote read goes through
+:class:`RetryingStore`, which retries it as the storage options' :class:`RetryPolicy`
+says (``_retry``).  Remote datasets are read-only: write locally, then upload the folder.
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 import os
@@ -27,14 +29,26 @@ from typing import Any
 
 import zarr
 from zarr.abc.store import ByteRequest, OffsetByteRequest, RangeByteRequest, SuffixByteRequest
-from zarr.core.buffer import Buffer, BufferPrototype
+from zarr.core.buffer import Buffer, BufferPrototype, default_buffer_prototype
+from zarr.core.sync import sync
 from zarr.errors import ZarrUserWarning
 from zarr.storage import FsspecStore, LocalStore, WrapperStore
 
 from ..errors import DatasetError, DatasetNotFoundError
 from ._layout import OLD_PREFIX, TEMP_PREFIX
+from ._retry import (
+    RemoteReadError,
+    RetryPolicy,
+    ShortBodyError,
+    backend_options,
+    describe_key,
+    retrying,
+    single_try_backend,
+    split_retry_options,
+)
 
 __all__ = [
+    "RetryingStore",
     "StoreHandle",
     "TempHidingStore",
     "is_url",
@@ -91,6 +105,7 @@ class StoreHandle:
         self.storage_options = dict(storage_options or {})
         if self.is_remote:
             self.location = str(location).rstrip("/")
+            split_retry_options(self.storage_options)  # a bad value fails here, not mid-run
         else:
             self.location = str(local_path(location, "read"))
             if self.storage_options:
@@ -156,12 +171,8 @@ class StoreHandle:
                 return (Path(self.location) / key).read_bytes()
             except FileNotFoundError:
                 return None
-        fs, path = self._fsspec()
-        try:
-            data: bytes = fs.cat_file(f"{path}/{key}")
-        except FileNotFoundError:
-            return None
-        return data
+        value = sync(self.store().get(key, default_buffer_prototype()))
+        return None if value is None else value.to_bytes()
 
     def _open_local(self) -> LocalStore:
         root = Path(self.location)
@@ -173,22 +184,6 @@ class StoreHandle:
             )
         return LocalStore(root, read_only=True)
 
-    def _fsspec(self) -> tuple[Any, str]:
-        import fsspec
-
-        try:
-            fs, path = fsspec.core.url_to_fs(self.location, **self.storage_options)
-        except ImportError as exc:
-            raise DatasetError(
-                f"cannot read {self.location!r}: {exc}; install the fsspec back-end for "
-                "this protocol (s3fs for s3://, gcsfs for gs://)"
-            ) from None
-        except ValueError as exc:
-            raise DatasetError(f"cannot read {self.location!r}: {exc}") from None
-        except TypeError as exc:
-            raise self._options_error(exc) from None
-        return fs, str(path).rstrip("/")
-
     def _options_error(self, exc: TypeError) -> DatasetError:
         # fsspec back-ends pass unknown storage options on as keywords; s3fs only when it
         # first connects.
@@ -198,13 +193,41 @@ class StoreHandle:
         )
 
     def _open_remote(self) -> Any:
-        fs, path = self._fsspec()
+        policy, options = split_retry_options(self.storage_options)
+        protocol = self.location.split("://", 1)[0].lower()
         try:
-            probe = fs.cat_file(f"{path}/zarr.json", start=0, end=1)
-        except FileNotFoundError:
-            raise DatasetNotFoundError(
-                f"no dataset at {self.location!r} (no zarr.json there): check the URL"
+            inner = FsspecStore.from_url(
+                self.location,
+                storage_options=backend_options(protocol, policy, options),
+                read_only=True,
+            )
+        except ImportError as exc:
+            raise DatasetError(
+                f"cannot read {self.location!r}: {exc}; install the fsspec back-end for "
+                "this protocol (s3fs for s3://, gcsfs for gs://)"
             ) from None
+        except ValueError as exc:
+            raise DatasetError(f"cannot read {self.location!r}: {exc}") from None
+        except TypeError as exc:
+            raise self._options_error(exc) from None
+        single_try_backend(inner.fs)
+        store = RetryingStore(inner, policy, self.location)
+        probe = self._probe(store)
+        if len(probe) != 1:
+            log.warning(
+                "%s: the server ignores HTTP range requests; reading whole shard files",
+                self.location,
+            )
+            return WholeObjectStore(store)
+        return store
+
+    def _probe(self, store: RetryingStore) -> bytes:
+        """The first byte of zarr.json: shows the dataset is there and whether the server
+        honours byte ranges (one that does not sends the whole file)."""
+        try:
+            probe = sync(store.get("zarr.json", default_buffer_prototype(), RangeByteRequest(0, 1)))
+        except RemoteReadError:
+            raise
         except PermissionError as exc:
             raise DatasetError(
                 f"cannot read {self.location!r}: access denied ({exc}); check the credentials "
@@ -220,22 +243,11 @@ class StoreHandle:
                 "(key=..., secret=...), anon=true for a public bucket, or endpoint_url=... "
                 "for an S3-compatible server"
             ) from None
-        try:
-            store = FsspecStore.from_url(
-                self.location, storage_options=self.storage_options or None, read_only=True
+        if probe is None:
+            raise DatasetNotFoundError(
+                f"no dataset at {self.location!r} (no zarr.json there): check the URL"
             )
-        except (ImportError, ValueError, TypeError) as exc:
-            raise DatasetError(
-                f"cannot open {self.location!r} as a zarr store: {exc}; install the "
-                "fsspec back-end for this protocol (its async variant)"
-            ) from None
-        if len(probe) != 1:
-            log.warning(
-                "%s: the server ignores HTTP range requests; reading whole shard files",
-                self.location,
-            )
-            return WholeObjectStore(store)
-        return store
+        return probe.to_bytes()
 
 
 def _client_errors() -> tuple[type[Exception], ...]:
@@ -245,6 +257,47 @@ def _client_errors() -> tuple[type[Exception], ...]:
     except ImportError:
         return ()
     return (BotoCoreError,)
+
+
+class RetryingStore(WrapperStore[Any]):
+    """Reads of a remote store, retried by a :class:`RetryPolicy` (see ``_retry``); a
+    byte range answered with fewer bytes than asked for is a failed try, never data
+    (zarr asks for ranges inside the object: chunks by the shard index, the index as
+    the last bytes of its shard)."""
+
+    def __init__(self, store: Any, policy: RetryPolicy, location: str) -> None:
+        super().__init__(store)
+        self.policy = policy
+        self.location = location
+
+    async def get(
+        self, key: str, prototype: BufferPrototype, byte_range: ByteRequest | None = None
+    ) -> Buffer | None:
+        async def once() -> Buffer | None:
+            value: Buffer | None = await self._store.get(key, prototype, byte_range)
+            want = _range_length(byte_range)
+            if value is not None and want is not None and len(value) < want:
+                raise ShortBodyError(f"short body: {len(value)} of {want} bytes")
+            return value
+
+        return await retrying(once, self.policy, self._url(key, byte_range), describe_key(key))
+
+    async def get_partial_values(
+        self, prototype: BufferPrototype, key_ranges: Iterable[tuple[str, ByteRequest | None]]
+    ) -> list[Buffer | None]:
+        return list(
+            await asyncio.gather(*(self.get(key, prototype, rng) for key, rng in key_ranges))
+        )
+
+    def _url(self, key: str, byte_range: ByteRequest | None) -> str:
+        url = f"{self.location}/{key}"
+        if isinstance(byte_range, RangeByteRequest):
+            return f"{url} (bytes {byte_range.start}-{byte_range.end - 1})"
+        if isinstance(byte_range, SuffixByteRequest):
+            return f"{url} (last {byte_range.suffix} bytes)"
+        if isinstance(byte_range, OffsetByteRequest):
+            return f"{url} (from byte {byte_range.offset})"
+        return url
 
 
 class WholeObjectStore(WrapperStore[Any]):
@@ -283,6 +336,15 @@ class WholeObjectStore(WrapperStore[Any]):
         self, prototype: BufferPrototype, key_ranges: Iterable[tuple[str, ByteRequest | None]]
     ) -> list[Buffer | None]:
         return [await self.get(key, prototype, byte_range) for key, byte_range in key_ranges]
+
+
+def _range_length(byte_range: ByteRequest | None) -> int | None:
+    """Bytes a range request must return, or None when it depends on the object."""
+    if isinstance(byte_range, RangeByteRequest):
+        return byte_range.end - byte_range.start
+    if isinstance(byte_range, SuffixByteRequest):
+        return byte_range.suffix
+    return None
 
 
 def _hidden(name: str) -> bool:
