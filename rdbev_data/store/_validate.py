@@ -8,6 +8,11 @@ grid; the index against the arrays (rows, frame numbering, times, counters, poin
 leftover temporary nodes; stale consolidated metadata (local datasets); and, reading
 every chunk, the crc32c checksums (problems name the array and frame or chunk).
 
+A remote shard that cannot be read after every retry is a problem of its array and
+frames, and validation goes on; after :data:`_MAX_UNREADABLE_IN_A_ROW` such shards with
+no read succeeding between them the server is taken to be down and validation stops
+with the :class:`RemoteReadError` (each further read would wait out its retries).
+
 ``dataset_warnings`` reports what leaves a dataset valid but wants a clean-up: the
 ``*.partial`` files that killed writers leave (local datasets).
 """
@@ -50,12 +55,14 @@ from ._layout import (
 )
 from ._records import ROOT_KEY
 from ._remote import StoreHandle, TempHidingStore
+from ._retry import RemoteReadError
 from ._schemas import schema_problems
 
 __all__ = ["dataset_warnings", "validate_dataset"]
 
 _MAX_CORRUPT_REPORTED = 10
 _MAX_PATHS_REPORTED = 10
+_MAX_UNREADABLE_IN_A_ROW = 3
 _MAX_READ_BYTES = 1 << 30  # one shard read by the checksum check (real ones: a few MB)
 
 
@@ -91,8 +98,9 @@ def validate_dataset(
     index = _read_index(handle, problems)
     runs = _index_runs(index, problems) if index is not None else {}
     first = 0
+    unreadable = _Unreadable()
     for seq_id, entry in sorted(listed.items()):
-        checker = _SequenceCheck(root, seq_id, entry, cube_shape, check_data)
+        checker = _SequenceCheck(root, seq_id, entry, cube_shape, check_data, unreadable)
         problems += checker.run()
         if index is not None:
             problems += checker.check_index(index, runs.get(seq_id), first)
@@ -206,6 +214,26 @@ def _read_index(handle: StoreHandle, problems: list[str]) -> pa.Table | None:
     return None if any("columns" in p or "type" in p for p in found) else table
 
 
+class _Unreadable:
+    """Counts remote reads that failed on every try, in a row (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self.in_a_row = 0
+
+    def failed(self, exc: RemoteReadError) -> None:
+        self.in_a_row += 1
+        if self.in_a_row >= _MAX_UNREADABLE_IN_A_ROW:
+            raise RemoteReadError(
+                f"validation stopped: {self.in_a_row} shards in a row could not be read; "
+                f"the last: {exc}",
+                exc.url,
+                exc.reason,
+            ) from exc
+
+    def succeeded(self) -> None:
+        self.in_a_row = 0
+
+
 def _index_runs(index: pa.Table, problems: list[str]) -> dict[str, tuple[int, int]]:
     """sequence id -> (first row, stop row) of its contiguous block of rows."""
     ids = index.column("sequence_id").to_numpy(zero_copy_only=False)
@@ -236,6 +264,7 @@ class _SequenceCheck:
         entry: dict[str, Any],
         cube_shape: tuple[int, ...] | None,
         check_data: bool,
+        unreadable: _Unreadable,
     ) -> None:
         self.root = root
         self.id = seq_id
@@ -243,6 +272,8 @@ class _SequenceCheck:
         self.entry = entry
         self.cube_shape = cube_shape
         self.check_data = check_data
+        self.unreadable = unreadable
+        self.unread: set[str] = set()  # arrays with a shard that could not be read
         self.problems: list[str] = []
         self.n = entry.get("n_frames") if isinstance(entry.get("n_frames"), int) else None
         self.arrays: dict[str, zarr.Array] = {}
@@ -313,7 +344,9 @@ class _SequenceCheck:
         if not prefix and layout.path not in self.arrays:
             self.arrays[layout.path] = array
         if self.check_data and self._readable(layout, array, name):
-            _read_all(array, "frame" if dims[:1] == ("frame",) else "row", name, self.problems)
+            unit = "frame" if dims[:1] == ("frame",) else "row"
+            if not _read_all(array, unit, name, self.problems, self.unreadable):
+                self.unread.add(name)
         return array
 
     def _readable(self, layout: ArrayLayout, array: zarr.Array, name: str) -> bool:
@@ -370,9 +403,11 @@ class _SequenceCheck:
         array = self.arrays.get(rel)
         if array is None or array.shape[0] != (self.n or 0) + (1 if rel == "lidar/offsets" else 0):
             return None
+        if f"{self.path}/{rel}" in self.unread:
+            return None
         try:
             return np.asarray(array[:])
-        except (ValueError, RuntimeError):
+        except (ValueError, RuntimeError, RemoteReadError):
             return None  # reported by the checksum read
 
     def _check_values(self) -> None:
@@ -502,7 +537,7 @@ class _SequenceCheck:
             self.problem(
                 f"{where}/state: shape {tuple(array.shape)!r} should be {want!r} (n_frames, grid)"
             )
-        elif self.check_data:
+        elif self.check_data and f"{where}/state" not in self.unread:
             _check_label_values(array, f"{where}/state", self.problems)
 
 
@@ -519,38 +554,69 @@ def _check_codecs(meta: ArrayV3Metadata, name: str, problems: list[str]) -> None
         problems.append(f"{name}: the shard index carries no crc32c checksum")
 
 
-def _read_all(array: zarr.Array, unit: str, name: str, problems: list[str]) -> None:
-    """Read every chunk (a shard at a time) and report the chunks that fail to decode."""
+def _read_all(
+    array: zarr.Array, unit: str, name: str, problems: list[str], unreadable: _Unreadable
+) -> bool:
+    """Read every chunk (a shard at a time) and report the chunks that fail to decode
+    and the shards or chunks that cannot be read; False when one could not be read."""
     chunk_rows = array.chunks[0]
     shard_rows = array.shards[0] if array.shards else chunk_rows
     bad = 0
+    read = True
+
+    def rows(start: int, stop: int) -> str:
+        return f"{unit} {start}" if stop - start == 1 else f"{unit}s {start}..{stop - 1}"
+
     for start in range(0, array.shape[0], shard_rows):
         stop = min(start + shard_rows, array.shape[0])
-        try:
-            array[start:stop]
+        failed = _try_read(array, start, stop, unreadable)
+        if isinstance(failed, RemoteReadError):
+            read = False
+            problems.append(
+                _unreadable(name, rows(start, stop), start // shard_rows, "shard", failed)
+            )
+        if failed is None or isinstance(failed, RemoteReadError):
             continue
-        except (ValueError, RuntimeError):
-            pass
         for chunk_start in range(start, stop, chunk_rows):
             chunk_stop = min(chunk_start + chunk_rows, stop)
-            try:
-                array[chunk_start:chunk_stop]
-            except (ValueError, RuntimeError) as exc:
+            what = rows(chunk_start, chunk_stop)
+            failed = _try_read(array, chunk_start, chunk_stop, unreadable)
+            if isinstance(failed, RemoteReadError):
+                read = False
+                problems.append(_unreadable(name, what, chunk_start // chunk_rows, "chunk", failed))
+            elif failed is not None:
                 bad += 1
                 if bad <= _MAX_CORRUPT_REPORTED:
-                    what = (
-                        f"{unit} {chunk_start}"
-                        if chunk_rows == 1
-                        else f"{unit}s {chunk_start}..{chunk_stop - 1}"
-                    )
                     reason = (
                         "crc32c checksum mismatch"
-                        if "checksum" in str(exc)
-                        else f"cannot decode ({exc})"
+                        if "checksum" in str(failed)
+                        else f"cannot decode ({failed})"
                     )
                     problems.append(f"{name}: {what} (chunk {chunk_start // chunk_rows}): {reason}")
     if bad > _MAX_CORRUPT_REPORTED:
         problems.append(f"{name}: {bad - _MAX_CORRUPT_REPORTED} more corrupt chunks")
+    return read
+
+
+def _try_read(
+    array: zarr.Array, start: int, stop: int, unreadable: _Unreadable
+) -> Exception | None:
+    """None when rows ``start:stop`` read and decode, else why not: a decoding error, or
+    a :class:`RemoteReadError` (counted by ``unreadable``)."""
+    try:
+        array[start:stop]
+    except RemoteReadError as exc:
+        unreadable.failed(exc)
+        return exc
+    except (ValueError, RuntimeError) as exc:
+        unreadable.succeeded()
+        return exc
+    unreadable.succeeded()
+    return None
+
+
+def _unreadable(name: str, rows: str, number: int, unit: str, exc: RemoteReadError) -> str:
+    return f"{name}: {rows} ({unit} {number}): cannot be read from {exc.url}: {exc.reason}"
 
 
 def _check_label_values(array: zarr.Array, name: str, problems: list[str]) -> None:
@@ -558,7 +624,7 @@ def _check_label_values(array: zarr.Array, name: str, problems: list[str]) -> No
     for start in range(0, array.shape[0], shard_rows):
         try:
             block = np.asarray(array[start : start + shard_rows])
-        except (ValueError, RuntimeError):
+        except (ValueError, RuntimeError, RemoteReadError):
             continue  # reported by the checksum read
         if block.size and int(block.max()) > 3:
             frame = start + int(np.argmax(block.reshape(block.shape[0], -1).max(axis=1) > 3))
