@@ -17,7 +17,10 @@ batch axis); :func:`batch_loader` is a DataLoader built on that, the one trainin
 prediction use.
 
 Zarr handles are opened on the first ``__getitem__`` of each process (and reopened after
-a fork), never in ``__init__``, so DataLoader workers each hold their own.
+a fork), never in ``__init__``, so DataLoader workers each hold their own.  An
+:class:`~rdbev_data.errors.RdbevError` raised in a worker (a remote read that failed on
+every try, a corrupt frame) reaches the caller of :func:`batch_loader` with its own
+one-line message, not torch's "Caught ... in DataLoader worker" traceback text.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from __future__ import annotations
 import functools
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +39,7 @@ import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, Sampler, get_worker_info
 
 from ..config import GridSpec, RigConfig, format_res
-from ..errors import LabelError, ModelError
+from ..errors import LabelError, ModelError, RdbevError
 from ._config import grid_for_res
 
 __all__ = [
@@ -288,7 +291,7 @@ def batch_loader(
     ``worker_init_fn(worker_id)`` runs.
     """
     order = sampler if sampler is not None else range(len(frames))
-    return DataLoader(
+    return _Loader(
         frames,
         sampler=BatchSampler(order, batch_size, drop_last=False),  # type: ignore[arg-type]
         batch_size=None,
@@ -298,6 +301,36 @@ def batch_loader(
         worker_init_fn=functools.partial(_init_worker, worker_init_fn),
         generator=generator,
     )
+
+
+class _Loader(DataLoader):
+    """A DataLoader whose workers' RdbevErrors come out as raised (see the module
+    docstring): torch rebuilds them in the main process from the worker's formatted
+    traceback, the original message being its last line."""
+
+    def __iter__(self) -> Iterator[Any]:  # type: ignore[override]
+        batches = super().__iter__()
+        while True:
+            try:
+                batch = next(batches)
+            except StopIteration:
+                return
+            except RdbevError as exc:
+                raise _unwrapped(exc) from None
+            yield batch
+
+
+def _unwrapped(exc: RdbevError) -> RdbevError:
+    text = str(exc)
+    if not (text.startswith("Caught ") and "DataLoader worker" in text):
+        return exc
+    last = text.rstrip().splitlines()[-1]
+    name = f"{type(exc).__module__}.{type(exc).__qualname__}: "
+    message = last[len(name) :] if last.startswith(name) else last
+    try:
+        return type(exc)(message)
+    except TypeError:  # a subclass with other constructor arguments
+        return RdbevError(message)
 
 
 def _init_worker(user_init: Any, worker_id: int) -> None:
