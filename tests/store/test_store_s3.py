@@ -4,7 +4,6 @@ results must equal the local ones, and opening costs a few requests."""
 from __future__ import annotations
 
 import json
-import logging
 import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -14,6 +13,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from rdbev_cli.main import cli
+from support.s3 import BUCKET, KEY, SECRET, RequestLog, bucket_options, moto_s3
 from support.store import flip_byte_in_chunk, frame
 
 from rdbev_data.errors import DatasetError, DatasetNotFoundError
@@ -26,25 +26,8 @@ from rdbev_data.store import (
     validate_dataset,
 )
 
-s3fs = pytest.importorskip("s3fs")
-moto_server = pytest.importorskip("moto.server")
-
-BUCKET = "rdbev-test"
-KEY, SECRET = "testing-key", "testing-secret"
-
-
-class RequestLog(logging.Handler):
-    """Counts the S3 requests the moto server logs (through werkzeug), per path."""
-
-    def __init__(self) -> None:
-        super().__init__(logging.INFO)
-        self.lines: list[str] = []
-
-    def emit(self, record: logging.LogRecord) -> None:
-        self.lines.append(record.getMessage())
-
-    def count(self, prefix: str) -> int:
-        return sum(f"GET {prefix}" in line or f"HEAD {prefix}" in line for line in self.lines)
+pytest.importorskip("s3fs")
+pytest.importorskip("moto.server")
 
 
 @dataclass
@@ -70,31 +53,9 @@ def s3(good_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator
     shutil.copytree(good_dataset, local / "bad.zarr")
     flip_byte_in_chunk(local / "bad.zarr/sequences/drive-0000/radar/cube/c/0/0/0/0/0/0", 5, 16)
     run_baseline(local / "ds.zarr", 5.0, "range-energy", local / "preds.zarr", split="all")
-
-    werkzeug = logging.getLogger("werkzeug")
     log = RequestLog()
-    werkzeug.addHandler(log)
-    old_level, old_propagate = werkzeug.level, werkzeug.propagate
-    werkzeug.setLevel(logging.INFO)
-    werkzeug.propagate = False
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
-    server.start()
-    try:
-        _, port = server.get_host_and_port()
-        endpoint = f"http://127.0.0.1:{port}"
-        fs = s3fs.S3FileSystem(
-            key=KEY, secret=SECRET, endpoint_url=endpoint, skip_instance_cache=True
-        )
-        fs.mkdir(BUCKET)
-        for name in ("ds.zarr", "bad.zarr", "preds.zarr"):
-            fs.put(str(local / name), f"{BUCKET}/{name}", recursive=True)
-        options = [f"endpoint_url={endpoint}", f"key={KEY}", f"secret={SECRET}"]
-        yield S3(endpoint, local, log, options)
-    finally:
-        server.stop()
-        werkzeug.removeHandler(log)
-        werkzeug.setLevel(old_level)
-        werkzeug.propagate = old_propagate
+    with moto_s3(local, ["ds.zarr", "bad.zarr", "preds.zarr"], log) as endpoint:
+        yield S3(endpoint, local, log, bucket_options(endpoint))
 
 
 @pytest.fixture

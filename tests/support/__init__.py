@@ -16,7 +16,9 @@ pytest ``pythonpath`` puts ``tests/`` on ``sys.path``).
 - :mod:`support.dask_cluster`, :mod:`support.fake_dask`, :mod:`support.tasks`: a real
   Dask cluster, fake Dask failures and the tasks they run;
 - :mod:`support.http_servers`, :mod:`support.range_http_server`: HTTP servers on
-  127.0.0.1 for the remote-read tests.
+  127.0.0.1 for the remote-read tests; :mod:`support.s3`: a moto S3 server;
+  :mod:`support.fault_servers`: a static server and an S3 proxy that fail a chosen share
+  of requests, for the retry tests.
 
 The plain-numpy twins of the numba kernels are not here: each lives beside the tests
 of its package, in ``tests/<package>/reference.py``.
