@@ -8,8 +8,8 @@ refused, reset or closed connections, timeouts, bodies cut short (fewer bytes th
 Content-Length) and byte ranges answered with fewer bytes than asked for.  Waits grow
 exponentially from ``retry_backoff`` seconds, capped at ``retry_backoff_max``, each
 drawn between half and all of its step so that many readers do not retry in step.
-Not retried: other HTTP statuses (403, 404, 416, ...), access and credential errors,
-bad storage options.  A read that still fails is a :class:`RemoteReadError` naming the
+Not retried: other HTTP statuses (403, 404, 416, ...), host names that do not resolve,
+TLS errors, access and credential errors, bad storage options.  A read that still fails is a :class:`RemoteReadError` naming the
 URL, what it held, the last failure and the number of tries.
 
 The policy comes from storage options, which this module takes out before the rest go
@@ -231,6 +231,8 @@ def classify(exc: BaseException, policy: RetryPolicy | None = None) -> Failure |
         return Failure(f"body cut short ({_first_line(exc)})", True)
     if isinstance(exc, aiohttp.ClientSSLError):
         return Failure(f"TLS error ({_first_line(exc)})", False)
+    if isinstance(exc, getattr(aiohttp, "ClientConnectorDNSError", ())):  # aiohttp >= 3.11
+        return Failure(f"host not found ({_first_line(exc)})", False)  # a typo, mostly
     if isinstance(exc, TimeoutError):
         return Failure(f"no answer{timeout} (timeout)", True)
     if isinstance(exc, aiohttp.ClientConnectionError | ConnectionError):

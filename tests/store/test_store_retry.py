@@ -8,6 +8,7 @@ import errno
 import pickle
 from datetime import UTC, datetime, timedelta
 from email.utils import format_datetime
+from types import SimpleNamespace
 
 import aiohttp
 import pytest
@@ -98,6 +99,12 @@ def test_failures_that_are_not_retried() -> None:
     forbidden = classify(response_error(403, "Forbidden"))
     assert forbidden is not None and not forbidden.transient
     assert forbidden.reason == "HTTP 403 Forbidden"
+    if hasattr(aiohttp, "ClientConnectorDNSError"):
+        key = SimpleNamespace(host="nosuch.invalid", port=80, ssl=True)  # a ConnectionKey
+        dns = classify(
+            aiohttp.ClientConnectorDNSError(key, OSError(-2, "Name or service not known"))
+        )
+        assert dns is not None and not dns.transient and dns.reason.startswith("host not found")
     for exc in (FileNotFoundError("x"), PermissionError("denied"), TypeError("bad option")):
         assert classify(exc) is None  # the caller says what to do
 
