@@ -106,7 +106,9 @@ def remote(request: pytest.FixtureRequest, www: Path) -> Iterator[Remote]:
     with moto_s3(www, ["good.zarr", "preds.zarr"]) as endpoint:
         upstream = ("127.0.0.1", int(endpoint.rsplit(":", 1)[1]))
         with FaultServer(FaultyProxyHandler, Faults(), upstream=upstream) as proxy:
-            yield Remote("s3", f"s3://{BUCKET}", proxy.faults, bucket_options(proxy.url()[:-1]))
+            yield Remote(
+                "s3", f"s3://{BUCKET}", proxy.faults, bucket_options(proxy.url().rstrip("/"))
+            )
 
 
 @pytest.fixture
@@ -119,11 +121,17 @@ def faults(remote: Remote) -> Iterator[Faults]:
 
 @pytest.fixture(scope="module")
 def run(www: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A tiny model trained for one epoch on good.zarr (local)."""
-    pytest.importorskip("torch")
+    """A tiny model trained for one epoch on good.zarr (local), on one torch thread as
+    in tests/model (busy-waiting OpenMP threads crawl on a shared 2-core machine)."""
+    torch = pytest.importorskip("torch")
     folder = tmp_path_factory.mktemp("faulty-run") / "run"
     args = ["train", str(www / "good.zarr"), "--res", "5", "--preset", "tiny", "--epochs", "1"]
-    ok(invoke(*args, "--device", "cpu", "--no-progress", "-o", str(folder)))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        ok(invoke(*args, "--device", "cpu", "--no-progress", "-o", str(folder)))
+    finally:
+        torch.set_num_threads(threads)
     return folder
 
 
