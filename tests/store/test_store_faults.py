@@ -135,6 +135,17 @@ def run(www: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return folder
 
 
+PREDICT = ["--device", "cpu", "--no-progress", "--split", "val", "--batch-size", "2"]
+
+
+@pytest.fixture(scope="module")
+def local_predictions(www: Path, run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``run``'s predictions of good.zarr's val split, read locally."""
+    out = tmp_path_factory.mktemp("faulty-predict") / "local.zarr"
+    ok(invoke("predict", str(run), str(www / "good.zarr"), "-o", str(out), *PREDICT))
+    return out
+
+
 def invoke(*args: str) -> Result:
     return CliRunner().invoke(cli, list(args))
 
@@ -201,21 +212,21 @@ def test_commands_at_20_percent_faults_equal_local(
 @pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_predict_and_loader_at_20_percent_faults_equal_local(
-    remote: Remote, faults: Faults, www: Path, run: Path, tmp_path: Path
+    remote: Remote,
+    faults: Faults,
+    www: Path,
+    run: Path,
+    local_predictions: Path,
+    tmp_path: Path,
 ) -> None:
     torch = pytest.importorskip("torch")
     from rdbev_data.model import RdBevFrames, batch_loader
 
     faults.rate = 0.2
     url, local = remote.url("good.zarr"), str(www / "good.zarr")
-    predict = ["--device", "cpu", "--no-progress", "--split", "val", "--batch-size", "2"]
-    ok(
-        invoke(
-            "predict", str(run), url, "-o", str(tmp_path / "r.zarr"), *predict, *remote.args(FLAKY)
-        )
-    )
-    ok(invoke("predict", str(run), local, "-o", str(tmp_path / "l.zarr"), *predict))
-    same_probs(tmp_path / "r.zarr", tmp_path / "l.zarr")
+    out = tmp_path / "r.zarr"
+    ok(invoke("predict", str(run), url, "-o", str(out), *PREDICT, *remote.args(FLAKY)))
+    same_probs(out, local_predictions)
 
     frames = RdBevFrames(url, "val", 5.0, storage_options=remote.options(FLAKY))
     batches = list(batch_loader(frames, 2, workers=2))  # each worker has its own session
@@ -286,6 +297,41 @@ def test_errors_name_the_sequence_array_and_fault(remote: Remote, faults: Faults
         assert reason in message and "on all 4 tries" in message, message
         if kind == "short":
             assert "(cut in transit, or the file on the server is truncated)" in message
+
+
+@pytest.mark.timeout(300)
+def test_eval_and_train_name_the_sequence_and_array(
+    remote: Remote, faults: Faults, www: Path, tmp_path: Path
+) -> None:
+    url = remote.url("good.zarr")
+    faults.always.add("good.zarr/sequences/drive-0001/labels/5.0/state/c/")
+    scoring = ["--res", "5.0", "--split", "all"]
+    line = one_error_line(
+        invoke("eval", url, str(www / "preds.zarr"), *scoring, *remote.args(DOWN))
+    )
+    assert line.startswith(
+        f"error: cannot read sequence 'drive-0001', labels/5.0/state at {url}/sequences/"
+        "drive-0001/labels/5.0/state/c/0/0/0 "
+    ), line
+    assert "on all 4 tries in " in line, line
+
+    torch = pytest.importorskip("torch")
+    faults.always.clear()
+    faults.always.add("/radar/cube/c/")  # every cube shard, of every sequence
+    args = ["train", url, "--res", "5", "--preset", "tiny", "--epochs", "1", "--device", "cpu"]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        result = invoke(*args, "--no-progress", "-o", str(tmp_path / "t"), *remote.args(DOWN))
+    finally:
+        torch.set_num_threads(threads)
+    line = one_error_line(result)
+    assert re.match(
+        rf"error: cannot read sequence 'drive-000[01]', radar/cube at {re.escape(url)}/"
+        r"sequences/drive-000[01]/radar/cube/c/",
+        line,
+    ), line
+    assert "on all 4 tries in " in line, line
 
 
 @pytest.mark.timeout(300)

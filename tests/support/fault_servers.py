@@ -26,6 +26,7 @@ import http.client
 import http.server
 import random
 import re
+import sys
 import threading
 import time
 from collections import Counter
@@ -185,6 +186,17 @@ class FaultyProxyHandler(_FaultyHandler):
         return response.status, headers, data
 
 
+class _QuietServer(http.server.ThreadingHTTPServer):
+    """Drops the clients that go away mid-answer (a timed-out read, a retry racing a
+    cut body) without printing a traceback to the test log; other errors still print."""
+
+    daemon_threads = True
+
+    def handle_error(self, request: Any, client_address: Any) -> None:
+        if not isinstance(sys.exc_info()[1], ConnectionError):
+            super().handle_error(request, client_address)
+
+
 class FaultServer:
     """``handler`` on 127.0.0.1 (a free port) in a thread; ``url(name)``; a context
     manager that stops the server on exit."""
@@ -192,8 +204,7 @@ class FaultServer:
     def __init__(self, handler: type[_FaultyHandler], faults: Faults, **attrs: Any) -> None:
         self.faults = faults
         bound = type("Bound", (handler,), {"faults": faults, **attrs})
-        self._server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), bound)
-        self._server.daemon_threads = True
+        self._server = _QuietServer(("127.0.0.1", 0), bound)
         self.port = int(self._server.server_address[1])
         self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
 
