@@ -54,9 +54,8 @@ from zarr.storage import LocalStore
 from .. import __version__
 from ..config import GridSpec, format_res
 from ..errors import DatasetError, DatasetNotFoundError, EvalError
-from ..store import consolidate
+from ..store import RemoteReadError, consolidate
 from ..store._remote import StoreHandle, is_url
-from ..store._retry import RemoteReadError
 
 __all__ = [
     "PREDICTIONS_FORMAT",
