@@ -56,7 +56,11 @@ def storage_options_option(func: F) -> F:
         "storage_options",
         multiple=True,
         metavar="KEY=VALUE",
-        help="fsspec option for URL inputs (repeatable), e.g. anon=true.",
+        help=(
+            "fsspec option for URL inputs (repeatable), e.g. anon=true; retries=N, "
+            "timeout=SECONDS, retry_backoff=SECONDS and retry_backoff_max=SECONDS set "
+            "how remote reads are retried (defaults 10, 30, 1, 20)."
+        ),
     )(func)
 
 

@@ -239,3 +239,17 @@ def test_keys_are_described_for_messages() -> None:
     )
     assert describe_key("sequences/drive-0003/prob/zarr.json") == "sequence 'drive-0003', prob"
     assert describe_key("other/key") == "other/key"
+
+
+def test_the_cli_help_gives_the_policy_defaults() -> None:
+    from click.testing import CliRunner
+    from rdbev_cli.main import cli
+
+    result = CliRunner().invoke(cli, ["info", "--help"])
+    assert result.exit_code == 0, result.output
+    defaults = RetryPolicy()
+    want = (
+        f"(defaults {defaults.retries}, {defaults.timeout_s:g}, {defaults.backoff_s:g}, "
+        f"{defaults.backoff_max_s:g})"
+    )
+    assert want in " ".join(result.output.split()), result.output
