@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import urllib.request
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -43,6 +44,10 @@ def moto_s3(local: Path, names: list[str], log: RequestLog | None = None) -> Ite
     try:
         _, port = server.get_host_and_port()
         endpoint = f"http://127.0.0.1:{port}"
+        # moto keeps its buckets in the process, not the server: start from none, as an
+        # earlier server of this test session may have made this one
+        with urllib.request.urlopen(urllib.request.Request(f"{endpoint}/moto-api/reset", b"")):
+            pass
         fs = s3fs.S3FileSystem(
             key=KEY, secret=SECRET, endpoint_url=endpoint, skip_instance_cache=True
         )
