@@ -1,4 +1,6 @@
-"""Shared helpers of the CLI: error reporting, JSON output, progress."""
+"""Shared helpers of the CLI: error reporting, the options every command spells the
+same way (``--json``, ``-o/--output``, ``--workers``, ...), JSON output and old
+spellings of renamed options."""
 
 from __future__ import annotations
 
@@ -6,7 +8,8 @@ import errno
 import functools
 import json
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any, TypeVar
 
 import click
@@ -47,6 +50,57 @@ def reports_errors(func: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+# The release that drops the old option spellings listed in each command's ``renamed``.
+REMOVED_IN = "0.3"
+# What --device accepts (rdbev_data.model.resolve_device checks the same names).
+DEVICES = ("auto", "cpu", "cuda")
+JSON_STDOUT = "-"
+
+
+class Command(click.Command):
+    """A click command whose old option spellings still work for one release.
+
+    ``renamed`` maps an old spelling (``"--out"``) to the option that replaced it
+    (``"--output"``).  The arguments are rewritten before click parses them, so the
+    command has one option per meaning (what ``--help`` and the option tests see), and
+    each old spelling used prints one ``warning: ... is deprecated`` line on stderr.
+    """
+
+    def __init__(self, *args: Any, renamed: Mapping[str, str] | None = None, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.renamed: dict[str, str] = dict(renamed or {})
+        if self.renamed:
+            old = "; ".join(f"{a} (use {b})" for a, b in self.renamed.items())
+            note = f"Deprecated spellings, removed in {REMOVED_IN}: {old}."
+            self.epilog = f"{self.epilog}\n\n{note}" if self.epilog else note
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        return super().parse_args(ctx, rename_options(args, self.renamed))
+
+
+def rename_options(args: list[str], renamed: Mapping[str, str]) -> list[str]:
+    """``args`` with each old spelling in ``renamed`` (also as ``--old=VALUE``) replaced by
+    its new one, up to a ``--``; one deprecation line on stderr per old spelling used."""
+    out: list[str] = []
+    warned: set[str] = set()
+    for i, arg in enumerate(args):
+        if arg == "--":
+            return out + args[i:]
+        name, eq, value = arg.partition("=")
+        if name in renamed:
+            if name not in warned:
+                warned.add(name)
+                deprecation(name, renamed[name])
+            arg = renamed[name] + eq + value
+        out.append(arg)
+    return out
+
+
+def deprecation(old: str, new: str) -> None:
+    """The one stderr line an old spelling prints."""
+    click.echo(f"warning: {old} is deprecated; use {new} (removed in {REMOVED_IN})", err=True)
+
+
 def storage_options_option(func: F) -> F:
     """``--storage-option KEY=VALUE`` (repeatable) as the ``storage_options`` tuple; the
     command parses it with :func:`rdbev_data.store.parse_storage_options`, inside
@@ -64,9 +118,21 @@ def storage_options_option(func: F) -> F:
     )(func)
 
 
+def workers_option(unit: str, note: str = "") -> Callable[[F], F]:
+    """``--workers N``: task processes on this machine, one ``unit`` each (the library
+    checks N >= 1, so a bad N is one error line); ``note`` ends the help."""
+    return click.option(
+        "--workers",
+        type=int,
+        default=1,
+        show_default=True,
+        help=f"Task processes on this machine (one {unit} each){note}.",
+    )
+
+
 def executor_options(unit: str) -> Callable[[F], F]:
-    """``--workers N`` (local processes, one ``unit`` each) and ``--scheduler ADDRESS``
-    (a Dask cluster): the options of every stage that runs through
+    """``--workers N`` (:func:`workers_option`) and ``--scheduler ADDRESS`` (a Dask
+    cluster): the options of every stage that runs through
     :func:`rdbev_data.parallel.make_executor`, which checks both."""
 
     def decorate(func: F) -> F:
@@ -74,21 +140,164 @@ def executor_options(unit: str) -> Callable[[F], F]:
             "--scheduler",
             help="Dask scheduler address tcp://HOST:PORT (or set DASK_SCHEDULER_ADDRESS).",
         )(func)
-        return click.option(
-            "--workers",
-            type=int,
-            default=1,
-            show_default=True,
-            help=f"Local processes (one {unit} each).",
-        )(func)
+        return workers_option(unit)(func)
 
     return decorate
 
 
+def loader_workers_option(func: F) -> F:
+    """``--loader-workers N``: PyTorch DataLoader processes of each task."""
+    return click.option(
+        "--loader-workers",
+        type=click.IntRange(min=0),
+        default=0,
+        show_default=True,
+        help="DataLoader worker processes of each task (0: load in the task itself).",
+    )(func)
+
+
+def output_option(
+    help: str, *, name: str = "output", required: bool = True, path_type: Any = None
+) -> Callable[[F], F]:
+    """``-o/--output``: what the command writes (passed as ``name``)."""
+    return click.option(
+        "-o",
+        "--output",
+        name,
+        required=required,
+        type=click.Path() if path_type is None else path_type,
+        help=help,
+    )
+
+
+def split_option(help: str, default: str = "val") -> Callable[[F], F]:
+    """``--split train|val|all`` (:data:`rdbev_data.eval.SPLITS`; "all": every sequence)."""
+    from rdbev_data.eval.evaluation import SPLITS
+
+    return click.option(
+        "--split", type=click.Choice(SPLITS), default=default, show_default=True, help=help
+    )
+
+
+def res_option(*, required: bool = False, help: str = "Label resolution (m).") -> Callable[[F], F]:
+    """``--res METRES`` as a float; the paper's 0.5 m (GridSpec's default) unless required."""
+    from rdbev_data.config import GridSpec
+
+    if required:
+        return click.option("--res", type=float, required=True, metavar="METRES", help=help)
+    return click.option(
+        "--res", type=float, default=GridSpec.res_m, show_default=True, metavar="METRES", help=help
+    )
+
+
+def device_option(func: F) -> F:
+    """``--device auto|cpu|cuda``."""
+    return click.option(
+        "--device",
+        type=click.Choice(DEVICES),
+        default="auto",
+        show_default=True,
+        help="auto = CUDA when available.",
+    )(func)
+
+
+# click's value for a bare ``--json`` (the old flag spelling): not a path anyone types.
+_BARE_JSON = "\0bare --json"
+# ctx.meta key set when the bare --json was given (for a command whose old flag meant
+# more than "JSON on stdout", like ``rdbev info --json -o FILE``).
+BARE_JSON_META = "rdbev.bare_json"
+
+
+def json_option(what: str) -> Callable[[F], F]:
+    """``--json FILE|-`` as ``json_path`` (None when not given), the same in every command:
+    FILE gets ``what`` as JSON and the usual text still goes to stdout; ``-`` prints only
+    the JSON, on stdout.  A bare ``--json`` (the flag of 0.1, click's ``flag_value``) is
+    ``-`` with a deprecation line until :data:`REMOVED_IN`.  Write the output with
+    :func:`echo_report`."""
+    return click.option(
+        "--json",
+        "json_path",
+        is_flag=False,
+        flag_value=_BARE_JSON,
+        default=None,
+        metavar="FILE|-",
+        callback=_check_json_path,
+        help=f"Write {what} as JSON to FILE (the text still goes to stdout); "
+        "'-': print only the JSON, on stdout.",
+    )
+
+
+def _check_json_path(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    """Refuse, before any work, a --json FILE that cannot be written or that is not an
+    earlier JSON output: ``rdbev inspect --json a.pcap b.pcap`` (the old flag form before
+    the arguments) would otherwise overwrite the log a.pcap."""
+    if value == _BARE_JSON:
+        deprecation("--json without a value", "--json -")
+        ctx.meta[BARE_JSON_META] = True
+        return JSON_STDOUT
+    if value is None or value == JSON_STDOUT:
+        return value
+    path = Path(value)
+    if path.is_dir():
+        raise click.BadParameter(
+            f"{value} is a folder; --json takes a FILE to write, or '-' for stdout"
+        )
+    if not path.parent.is_dir():
+        raise click.BadParameter(f"{value}: folder {path.parent} does not exist; create it first")
+    if path.is_file() and not _is_json_text(path):
+        raise click.BadParameter(
+            f"{value} exists and is not JSON: not overwriting it. --json takes a FILE: give a "
+            "new one, or '-' for stdout"
+        )
+    return value
+
+
+def _is_json_text(path: Path) -> bool:
+    """Whether the file is empty or starts like a JSON object or list."""
+    with open(path, "rb") as fh:
+        head = fh.read(4096).lstrip()
+    return not head or head[:1] in (b"{", b"[")
+
+
+def echo_report(json_path: str | None, data: Any, text: str | Callable[[], None]) -> None:
+    """A command's result as :func:`json_option` says: ``data`` as JSON to ``json_path``
+    when given, and ``text`` (a string, or a function that echoes it) on stdout unless
+    the JSON went there."""
+    if json_path is not None:
+        echo_json(data, json_path)
+    if text_wanted(json_path):
+        if callable(text):
+            text()
+        else:
+            click.echo(text)
+
+
+def text_wanted(json_path: str | None) -> bool:
+    """Whether a command prints its text: not when ``--json -`` put the JSON on stdout."""
+    return json_path != JSON_STDOUT
+
+
+def predictions_summary(path: str, **record: Any) -> dict[str, Any]:
+    """What ``baselines`` and ``predict`` report of the predictions store they wrote:
+    ``record`` (method, split, ...), then its resolution, sequences, frames and producer."""
+    from rdbev_data.eval import open_predictions
+
+    preds = open_predictions(path)
+    ids = preds.sequence_ids()
+    return {
+        "path": str(path),
+        **record,
+        "res": preds.res,
+        "sequences": len(ids),
+        "frames": sum(int(preds.probs(seq_id).shape[0]) for seq_id in ids),
+        "producer": preds.producer,
+    }
+
+
 def echo_json(data: Any, path: str | None = None) -> None:
-    """Write ``data`` as JSON to ``path`` or stdout."""
+    """Write ``data`` as JSON to ``path`` or stdout (None or ``-``)."""
     text = json.dumps(data, indent=2, sort_keys=False, default=_default)
-    if path and path != "-":
+    if path and path != JSON_STDOUT:
         with open(path, "w", encoding="utf-8") as fh:
             fh.write(text + "\n")
     else:

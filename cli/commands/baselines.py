@@ -5,33 +5,36 @@ from __future__ import annotations
 
 import click
 
-from rdbev_data.eval import BASELINES, open_predictions, run_baseline
+from rdbev_data.eval import BASELINES, run_baseline
 from rdbev_data.store import parse_storage_options
 
-from .._common import echo_json, executor_options, reports_errors, storage_options_option
+from .._common import (
+    Command,
+    echo_report,
+    executor_options,
+    json_option,
+    output_option,
+    predictions_summary,
+    reports_errors,
+    res_option,
+    split_option,
+    storage_options_option,
+)
 
 
-@click.command("baselines")
+@click.command("baselines", cls=Command)
 @click.argument("dataset")
-@click.option("--res", type=float, default=0.5, show_default=True, help="Label resolution (m).")
+@res_option()
 @click.option("--method", type=click.Choice(BASELINES), required=True, help="Baseline to run.")
-@click.option(
-    "-o", "--output", required=True, type=click.Path(), help="Predictions store to write."
-)
-@click.option(
-    "--split",
-    type=click.Choice(("val", "all", "train")),
-    default="val",
-    show_default=True,
-    help="Sequences to predict.",
-)
+@output_option("Predictions store to write.")
+@split_option("Sequences to predict.")
 @click.option(
     "--chirps",
     metavar="LABELS",
     help="beamform: chirp labels to sum, e.g. A, B, AB or A,C [default: all of the rig's].",
 )
 @click.option("--overwrite", is_flag=True, help="Replace an existing predictions store.")
-@click.option("--json", "as_json", is_flag=True, help="Print a summary as JSON.")
+@json_option("a summary")
 @storage_options_option
 @executor_options("sequence")
 @reports_errors
@@ -43,7 +46,7 @@ def command(
     split: str,
     chirps: str | None,
     overwrite: bool,
-    as_json: bool,
+    json_path: str | None,
     storage_options: tuple[str, ...],
     workers: int,
     scheduler: str | None,
@@ -79,21 +82,10 @@ def command(
         scheduler=scheduler,
         chirps=chirps,
     )
-    preds = open_predictions(path)
-    frames = sum(int(preds.probs(s).shape[0]) for s in preds.sequence_ids())
-    summary = {
-        "path": str(path),
-        "method": method,
-        "split": split,
-        "res": preds.res,
-        "sequences": len(preds.sequence_ids()),
-        "frames": frames,
-        "producer": preds.producer,
-    }
-    if as_json:
-        echo_json(summary)
-    else:
-        click.echo(
-            f"wrote {path}: {method} at {preds.res} m for split {split}, "
-            f"{summary['sequences']} sequences, {frames} frames"
-        )
+    summary = predictions_summary(str(path), method=method, split=split)
+    echo_report(
+        json_path,
+        summary,
+        f"wrote {path}: {method} at {summary['res']} m for split {split}, "
+        f"{summary['sequences']} sequences, {summary['frames']} frames",
+    )

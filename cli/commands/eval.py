@@ -4,26 +4,28 @@ from __future__ import annotations
 
 import click
 
-from rdbev_data.eval import SPLITS, evaluate, format_report
+from rdbev_data.eval import evaluate, format_report
 from rdbev_data.eval.evaluation import open_dataset_arg
 from rdbev_data.store import parse_storage_options
 
-from .._common import echo_json, reports_errors, storage_options_option
+from .._common import (
+    Command,
+    echo_json,
+    json_option,
+    reports_errors,
+    res_option,
+    split_option,
+    storage_options_option,
+    text_wanted,
+)
 
 
-@click.command("eval")
+@click.command("eval", cls=Command)
 @click.argument("dataset")
 @click.argument("preds", nargs=-1, required=True)
-@click.option("--res", type=float, default=0.5, show_default=True, help="Label resolution (m).")
-@click.option(
-    "--split", type=click.Choice(SPLITS), default="val", show_default=True, help="Frames to score."
-)
-@click.option(
-    "--json",
-    "json_path",
-    metavar="FILE",
-    help="Also write the full results (with PR curves) as JSON to FILE ('-': stdout only).",
-)
+@res_option()
+@split_option("Frames to score.")
+@json_option("the full results (with PR curves)")
 @click.option("--markdown", is_flag=True, help="Print Markdown tables instead of plain text.")
 @click.option(
     "--plots",
@@ -68,7 +70,7 @@ def command(
     options = parse_storage_options(storage_options) or None
     ds = open_dataset_arg(dataset, options)
     results = [evaluate(ds, path, res, split, storage_options=options) for path in preds]
-    if json_path:
+    if json_path:  # first, so that a failing --plots loses no results
         data = [r.to_dict(include_curves=True) for r in results]
         echo_json(data[0] if len(data) == 1 else data, json_path)
     if plots_dir:
@@ -76,5 +78,5 @@ def command(
 
         for path in write_plots(results, plots_dir):
             click.echo(f"wrote {path}", err=True)
-    if json_path != "-":
+    if text_wanted(json_path):
         click.echo(format_report(results, "markdown" if markdown else "text", digits))

@@ -14,38 +14,57 @@ from rdbev_data.store import (
     summary_text,
 )
 
-from .._common import echo_json, reports_errors, storage_options_option
+from .._common import (
+    BARE_JSON_META,
+    JSON_STDOUT,
+    Command,
+    echo_json,
+    echo_report,
+    json_option,
+    output_option,
+    reports_errors,
+    storage_options_option,
+)
 
 
 @click.command(
     "info",
-    epilog="Example: rdbev info out/demo.zarr --json; rdbev info https://host/demo.zarr --markdown -o CARD.md",
+    cls=Command,
+    epilog="Example: rdbev info out/demo.zarr --json summary.json; "
+    "rdbev info https://host/demo.zarr --markdown -o CARD.md",
 )
 @click.argument("dataset")
-@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@json_option("the summary")
 @click.option("--markdown", is_flag=True, help="Print (or write with -o) a Markdown dataset card.")
-@click.option(
-    "-o", "--output", type=click.Path(dir_okay=False, path_type=Path), help="Write to this file."
+@output_option(
+    "Write the text (or the card) to this file, not to stdout.",
+    required=False,
+    path_type=click.Path(dir_okay=False, path_type=Path),
 )
 @storage_options_option
 @reports_errors
 def command(
     dataset: str,
-    as_json: bool,
+    json_path: str | None,
     markdown: bool,
     output: Path | None,
     storage_options: tuple[str, ...],
 ) -> None:
     """Summarise the dataset DATASET (a path or URL): format, rig, frames per split,
     sequences and label resolutions."""
-    if as_json and markdown:
-        raise click.UsageError("give --json or --markdown, not both")
+    old_json_to_file = bool(output) and click.get_current_context().meta.get(BARE_JSON_META)
+    if json_path == JSON_STDOUT and markdown and not output:
+        raise click.UsageError(
+            "--json - and --markdown both print on stdout: give --json FILE or -o CARD.md"
+        )
     ds = open_dataset(dataset, parse_storage_options(storage_options))
-    if as_json:
-        echo_json(dataset_summary(ds), str(output) if output else None)
+    summary = dataset_summary(ds)
+    if old_json_to_file:  # the spelling of 0.1 `--json -o FILE`: only the JSON, to FILE
+        echo_json(summary, str(output))
         return
-    text = dataset_card(ds) if markdown else summary_text(dataset_summary(ds))
+    text = dataset_card(ds) if markdown else summary_text(summary)
     if output:
         output.write_text(text if text.endswith("\n") else text + "\n", encoding="utf-8")
+        echo_report(json_path, summary, lambda: None)
     else:
-        click.echo(text)
+        echo_report(json_path, summary, text)

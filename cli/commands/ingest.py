@@ -11,7 +11,14 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rdbev_data.config import SplitConfig, SyncConfig, load_rig, with_radar
 from rdbev_data.ingest import IngestOptions, IngestReport, ingest
 
-from .._common import echo_json, executor_options, reports_errors
+from .._common import (
+    Command,
+    echo_report,
+    executor_options,
+    json_option,
+    output_option,
+    reports_errors,
+)
 
 
 def _print_report(report: IngestReport) -> None:
@@ -56,11 +63,9 @@ def _print_report(report: IngestReport) -> None:
     click.echo(f"  splits (frames): {report.splits}")
 
 
-@click.command("ingest")
+@click.command("ingest", cls=Command)
 @click.argument("raw", nargs=-1, required=True, type=click.Path(exists=True))
-@click.option(
-    "-o", "--output", required=True, type=click.Path(), help="Dataset folder (NAME.zarr)."
-)
+@output_option("Dataset folder (NAME.zarr).")
 @click.option(
     "--rig", type=click.Path(dir_okay=False), help="Rig TOML (default: the paper's reference rig)."
 )
@@ -109,7 +114,7 @@ def _print_report(report: IngestReport) -> None:
     "--replace", is_flag=True, help="With --append: re-ingest logs already in the dataset."
 )
 @executor_options("recording")
-@click.option("--json", "json_path", help="Write the report as JSON to this file ('-' for stdout).")
+@json_option("the report")
 @reports_errors
 def command(
     raw: tuple[str, ...],
@@ -172,7 +177,4 @@ def command(
                 bar.advance(task)
 
         report = ingest(raw, output, options, progress)
-    if json_path:
-        echo_json(report.to_dict(), json_path)
-    if json_path != "-":
-        _print_report(report)
+    echo_report(json_path, report.to_dict(), lambda: _print_report(report))

@@ -6,7 +6,7 @@ import click
 
 from rdbev_data.ingest import inspect_logs
 
-from .._common import echo_json, reports_errors
+from .._common import Command, echo_report, json_option, reports_errors
 
 
 def _print_human(report: dict) -> None:
@@ -34,18 +34,15 @@ def _print_human(report: dict) -> None:
                 click.echo(f"  {key}: {src[key]}")
 
 
-@click.command("inspect")
+@click.command("inspect", cls=Command)
 @click.argument("raw", nargs=-1, required=True, type=click.Path(exists=True))
-@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+@json_option("the report")
 @reports_errors
-def command(raw: tuple[str, ...], as_json: bool) -> None:
+def command(raw: tuple[str, ...], json_path: str | None) -> None:
     """Show what is in raw logs: streams, message types, counts, rates, time span, which
     decoder takes each, and per UDP port SMS statistics.
 
     Example: rdbev inspect capture.pcapng drive.mcap --json
     """
     report = inspect_logs(raw)
-    if as_json:
-        echo_json(report)
-    else:
-        _print_human(report)
+    echo_report(json_path, report, lambda: _print_human(report))

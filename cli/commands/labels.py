@@ -10,12 +10,20 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from rdbev_data.labels import LabelsReport, build_labels
 
-from .._common import echo_json, executor_options, reports_errors
+from .._common import (
+    Command,
+    echo_report,
+    executor_options,
+    json_option,
+    reports_errors,
+    res_option,
+    text_wanted,
+)
 
 
-@click.command("labels")
+@click.command("labels", cls=Command)
 @click.argument("dataset")
-@click.option("--res", type=float, required=True, help="Grid resolution in metres, e.g. 0.35.")
+@res_option(required=True, help="Grid resolution in metres, e.g. 0.35.")
 @click.option(
     "--ground",
     type=click.Choice(("height", "plane")),
@@ -34,7 +42,7 @@ from .._common import echo_json, executor_options, reports_errors
 )
 @executor_options("sequence")
 @click.option("--overwrite", is_flag=True, help="Rebuild labels that exist at this resolution.")
-@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@json_option("the report")
 @reports_errors
 def command(
     dataset: str,
@@ -46,7 +54,7 @@ def command(
     workers: int,
     scheduler: str | None,
     overwrite: bool,
-    as_json: bool,
+    json_path: str | None,
 ) -> None:
     """Build BEV label states of DATASET at --res metres.
 
@@ -80,7 +88,7 @@ def command(
         TimeElapsedColumn(),
         console=console,
         transient=True,
-        disable=as_json or not console.is_terminal,
+        disable=not text_wanted(json_path) or not console.is_terminal,
     ) as bar:
         tasks: dict[str, Any] = {}
 
@@ -98,10 +106,7 @@ def command(
             overwrite=overwrite,
             progress=progress,
         )
-    if as_json:
-        echo_json(report.to_dict())
-    else:
-        click.echo(_text(report))
+    echo_report(json_path, report.to_dict(), _text(report))
 
 
 def _fraction(value: float | None) -> str:

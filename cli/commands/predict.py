@@ -4,58 +4,50 @@ from __future__ import annotations
 
 import click
 
-from .._common import executor_options, reports_errors, storage_options_option
+from rdbev_data.model import AMP_MODES
+
+from .._common import (
+    Command,
+    device_option,
+    echo_report,
+    executor_options,
+    json_option,
+    loader_workers_option,
+    output_option,
+    predictions_summary,
+    reports_errors,
+    split_option,
+    storage_options_option,
+    text_wanted,
+)
 
 
-@click.command("predict")
+@click.command("predict", cls=Command, renamed={"--out": "--output"})
 @click.argument("run_dir")
 @click.argument("dataset")
-@click.option(
-    "--split",
-    type=click.Choice(["train", "val", "all"]),
-    default="val",
-    show_default=True,
-    help="Frames to predict.",
-)
-@click.option(
-    "-o",
-    "--out",
-    required=True,
-    type=click.Path(),
-    help="Predictions store to write (a .zarr folder).",
-)
-@click.option(
-    "--device",
-    type=click.Choice(["auto", "cpu", "cuda"]),
-    default="auto",
-    show_default=True,
-    help="auto = CUDA when available.",
-)
+@split_option("Frames to predict.")
+@output_option("Predictions store to write (a .zarr folder).")
+@device_option
 @click.option("--batch-size", type=click.IntRange(min=1), default=8, show_default=True)
-@click.option(
-    "--loader-workers",
-    type=click.IntRange(min=0),
-    default=0,
-    show_default=True,
-    help="DataLoader worker processes (per task).",
-)
+@loader_workers_option
 @executor_options("sequence")
 @click.option(
     "--amp",
-    type=click.Choice(["none", "auto", "bf16", "fp16"]),
+    type=click.Choice(AMP_MODES),
     default="none",
     show_default=True,
     help="Mixed precision (CUDA only).",
 )
-@click.option("--overwrite", is_flag=True, help="Replace an existing predictions store at OUT.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing predictions store there.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
+@json_option("a summary")
 @storage_options_option
 @reports_errors
 def command(
     run_dir: str,
     dataset: str,
     split: str,
-    out: str,
+    output: str,
     device: str,
     batch_size: int,
     loader_workers: int,
@@ -64,12 +56,13 @@ def command(
     amp: str,
     overwrite: bool,
     no_progress: bool,
+    json_path: str | None,
     storage_options: tuple[str, ...],
 ) -> None:
     """Predict occupancy for DATASET's frames with the model of RUN_DIR.
 
     RUN_DIR is a folder written by `rdbev train` (or its checkpoint.pt).  Writes sigmoid
-    probabilities (float16) to the predictions store OUT, for `rdbev eval`.
+    probabilities (float16) to the predictions store --output, for `rdbev eval`.
 
     \b
     Examples:
@@ -86,7 +79,7 @@ def command(
         run_dir,
         dataset,
         None if split == "all" else split,
-        out=out,
+        out=output,
         device=device,
         batch_size=batch_size,
         loader_workers=loader_workers,
@@ -94,7 +87,12 @@ def command(
         scheduler=scheduler,
         amp=amp,
         overwrite=overwrite,
-        progress=not no_progress,
+        progress=not no_progress and text_wanted(json_path),
         storage_options=options,
     )
-    click.echo(f"wrote {path}")
+    summary = predictions_summary(str(path), split=split)
+    echo_report(
+        json_path,
+        summary,
+        f"wrote {path}: {summary['sequences']} sequences, {summary['frames']} frames",
+    )

@@ -23,7 +23,7 @@ from rdbev_data.sim import (
     simulate,
 )
 
-from .._common import echo_json, reports_errors
+from .._common import Command, echo_report, json_option, reports_errors, workers_option
 
 
 def _print_report(report: SimReport, elapsed_s: float) -> None:
@@ -63,7 +63,7 @@ def _print_report(report: SimReport, elapsed_s: float) -> None:
     )
 
 
-@click.command("simulate")
+@click.command("simulate", cls=Command)
 @click.argument("out", type=click.Path(file_okay=False))
 @click.option("--sequences", type=int, default=3, show_default=True, help="Number of drives.")
 @click.option(
@@ -116,15 +116,9 @@ def _print_report(report: SimReport, elapsed_s: float) -> None:
 @click.option(
     "--mirror-rx", is_flag=True, help="Send the rx channels in the reverse order of rig.toml's."
 )
-@click.option(
-    "--workers",
-    type=int,
-    default=1,
-    show_default=True,
-    help="Simulate sequences in this many processes (same output as 1).",
-)
+@workers_option("sequence", "; the same output as 1")
 @click.option("--overwrite", is_flag=True, help="Replace logs already in OUT.")
-@click.option("--json", "json_path", help="Write the report as JSON to this file ('-' for stdout).")
+@json_option("the report")
 @reports_errors
 def command(
     out: str,
@@ -197,7 +191,4 @@ def command(
             progress=progress,
         )
     elapsed = time.perf_counter() - start
-    if json_path:
-        echo_json(report.to_dict(), json_path)
-    if json_path != "-":
-        _print_report(report, elapsed)
+    echo_report(json_path, report.to_dict(), lambda: _print_report(report, elapsed))

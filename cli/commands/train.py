@@ -6,10 +6,19 @@ import click
 
 from rdbev_data.model import AMP_MODES, AUGMENTS, INPUT_NORMS, LIFTS, PRESETS, RD_ABLATIONS
 
-from .._common import echo_json, reports_errors, storage_options_option
+from .._common import (
+    Command,
+    device_option,
+    echo_report,
+    json_option,
+    loader_workers_option,
+    output_option,
+    reports_errors,
+    storage_options_option,
+)
 
 
-@click.command("train")
+@click.command("train", cls=Command, renamed={"--out": "--output", "--workers": "--loader-workers"})
 @click.argument("dataset")
 @click.option("--res", type=float, help="Label resolution in metres: 0.5 (default), 0.4, 0.35.")
 @click.option(
@@ -51,38 +60,16 @@ from .._common import echo_json, reports_errors, storage_options_option
     type=click.Choice(AMP_MODES),
     help="Mixed precision on CUDA: auto (default: bf16 if supported, else fp16), none, bf16, fp16.",
 )
-@click.option(
-    "--device",
-    type=click.Choice(["auto", "cpu", "cuda"]),
-    default="auto",
-    show_default=True,
-    help="auto = CUDA when available.",
-)
-@click.option(
-    "--loader-workers",
-    "--workers",
-    "workers",
-    type=click.IntRange(min=0),
-    default=0,
-    show_default=True,
-    help="DataLoader worker processes (--workers: its old name).",
-)
+@device_option
+@loader_workers_option
 @click.option("--resume", is_flag=True, help="Continue the run in RUN_DIR from its last epoch.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
-@click.option(
-    "--json",
-    "json_path",
-    metavar="FILE",
-    help="Write the run summary with its history as JSON to FILE ('-': stdout).",
-)
+@json_option("the run summary with its history")
 @storage_options_option
-@click.option(
-    "-o",
-    "--out",
-    "run_dir",
-    required=True,
-    type=click.Path(file_okay=False),
-    help="Run folder: checkpoint.pt and history.json go here.",
+@output_option(
+    "Run folder: checkpoint.pt and history.json go here.",
+    name="run_dir",
+    path_type=click.Path(file_okay=False),
 )
 @reports_errors
 def command(
@@ -100,7 +87,7 @@ def command(
     seed: int | None,
     amp: str | None,
     device: str,
-    workers: int,
+    loader_workers: int,
     resume: bool,
     no_progress: bool,
     json_path: str | None,
@@ -144,17 +131,16 @@ def command(
         amp=amp,
         augment=augment,
         device=device,
-        workers=workers,
+        workers=loader_workers,
         resume=resume,
         progress=not no_progress,
         storage_options=options,
     )
-    if json_path:
-        echo_json(result.to_dict(), json_path)
-    if json_path != "-":
-        last = result.history[-1] if result.history else {}
-        ap = last.get("val_ap")
-        click.echo(
-            f"{result.epochs_done} epochs on {result.device} ({result.n_parameters:,} parameters)"
-            f" -> {result.checkpoint}; last val AP " + ("n/a" if ap is None else f"{ap:.4f}")
-        )
+    last = result.history[-1] if result.history else {}
+    ap = last.get("val_ap")
+    echo_report(
+        json_path,
+        result.to_dict(),
+        f"{result.epochs_done} epochs on {result.device} ({result.n_parameters:,} parameters)"
+        f" -> {result.checkpoint}; last val AP " + ("n/a" if ap is None else f"{ap:.4f}"),
+    )

@@ -11,14 +11,23 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rdbev_data.store import parse_storage_options
 from rdbev_data.view import POINT_COLOURS, ViewReport, spawn_viewer, viewer_command, write_view
 
-from .._common import echo_json, reports_errors, storage_options_option
+from .._common import (
+    Command,
+    echo_report,
+    json_option,
+    output_option,
+    reports_errors,
+    res_option,
+    storage_options_option,
+    text_wanted,
+)
 
 
-@click.command("view")
+@click.command("view", cls=Command)
 @click.argument("dataset")
 @click.option("--sequence", "sequence_id", required=True, help="Sequence id to write.")
 @click.option("--frames", help="Frames A:B of the sequence (Python slice bounds). [default: all]")
-@click.option("--res", type=float, default=0.5, show_default=True, help="Label resolution (m).")
+@res_option()
 @click.option(
     "--preds", multiple=True, metavar="PREDS", help="Predictions store to show (repeatable)."
 )
@@ -35,16 +44,10 @@ from .._common import echo_json, reports_errors, storage_options_option
     is_flag=True,
     help="Leave out the beamformed range-azimuth maps (faster on large rigs).",
 )
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="OUT.rrd (Rerun) or OUT.mcap (Foxglove).",
-)
+@output_option("OUT.rrd (Rerun) or OUT.mcap (Foxglove).", path_type=click.Path(dir_okay=False))
 @click.option("--spawn", is_flag=True, help="Open the .rrd in the Rerun viewer when written.")
 @storage_options_option
-@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@json_option("the report")
 @reports_errors
 def command(
     dataset: str,
@@ -58,7 +61,7 @@ def command(
     output: str,
     spawn: bool,
     storage_options: tuple[str, ...],
-    as_json: bool,
+    json_path: str | None,
 ) -> None:
     """Write one sequence of DATASET for Rerun (.rrd) or Foxglove (.mcap).
 
@@ -85,7 +88,7 @@ def command(
         TimeElapsedColumn(),
         console=console,
         transient=True,
-        disable=as_json or not console.is_terminal,
+        disable=not text_wanted(json_path) or not console.is_terminal,
     ) as bar:
         task: list[Any] = []
 
@@ -107,10 +110,7 @@ def command(
             storage_options=options,
             progress=progress,
         )
-    if as_json:
-        echo_json(report.to_dict())
-    else:
-        click.echo(_text(report))
+    echo_report(json_path, report.to_dict(), _text(report))
     if spawn:
         spawn_viewer(report.path)
 

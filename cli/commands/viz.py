@@ -7,13 +7,13 @@ import click
 from rdbev_data.store import open_dataset
 from rdbev_data.viz import draw_chirps, draw_frame, parse_frame_ref
 
-from .._common import echo_json, reports_errors
+from .._common import Command, echo_report, json_option, output_option, reports_errors, res_option
 
 
-@click.command("viz")
+@click.command("viz", cls=Command)
 @click.argument("dataset")
 @click.option("--frame", "frame_ref", required=True, help="SEQUENCE_ID:INDEX of the frame to draw.")
-@click.option("--res", type=float, default=0.5, show_default=True, help="Label resolution (m).")
+@res_option()
 @click.option("--preds", type=click.Path(exists=True), help="Predictions store to show.")
 @click.option("--baseline", is_flag=True, help="Add the range-energy baseline panel.")
 @click.option("--points", is_flag=True, help="Add the LiDAR points in BEV.")
@@ -35,10 +35,8 @@ from .._common import echo_json, reports_errors
 @click.option(
     "--preds-ab", type=click.Path(exists=True), help="With --chirps: predictions of the A+B model."
 )
-@click.option(
-    "-o", "--output", required=True, type=click.Path(dir_okay=False), help="PNG file to write."
-)
-@click.option("--json", "as_json", is_flag=True, help="Print what was drawn as JSON.")
+@output_option("PNG file to write.", path_type=click.Path(dir_okay=False))
+@json_option("what was drawn")
 @reports_errors
 def command(
     dataset: str,
@@ -52,7 +50,7 @@ def command(
     preds_b: str | None,
     preds_ab: str | None,
     output: str,
-    as_json: bool,
+    json_path: str | None,
 ) -> None:
     """Draw figures like the paper's for one frame.
 
@@ -65,7 +63,4 @@ def command(
         info = draw_chirps(ds, ref, output, res=res, preds={k: v for k, v in given.items() if v})
     else:
         info = draw_frame(ds, ref, output, res=res, preds=preds, baseline=baseline, points=points)
-    if as_json:
-        echo_json(info)
-    else:
-        click.echo(f"wrote {output} ({info['size_px'][0]}x{info['size_px'][1]} px)")
+    echo_report(json_path, info, f"wrote {output} ({info['size_px'][0]}x{info['size_px'][1]} px)")

@@ -47,6 +47,7 @@ def test_baselines_then_eval(tmp_path: Path, fake_ds: FakeDataset) -> None:
         "--split",
         "all",
         "--json",
+        "-",
     )
     summary = json.loads(out)
     assert code == 0 and summary["sequences"] == 2 and summary["frames"] == 20

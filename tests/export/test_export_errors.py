@@ -122,6 +122,7 @@ def test_cli_export(source_dataset: Path, tmp_path: Path) -> None:
         "--no-labels",
         "--overwrite",
         "--json",
+        "-",
     )
     assert code == 0, text
     report = json.loads(text)
@@ -141,7 +142,6 @@ def test_cli_export(source_dataset: Path, tmp_path: Path) -> None:
     [
         (["--sequences", "a,nope"], "error: no sequence 'nope' in "),
         (["--res", "4.0"], "error: no labels at resolution '4.0' for sequence 'c'"),
-        (["--split", "test"], "error: no sequences in split 'test'"),
         (["--sequences", ","], "error: the selection is empty"),
     ],
 )
@@ -152,6 +152,14 @@ def test_cli_one_line_errors(
     assert (
         code == 1 and text.startswith(match) and text.count("\n") == 1 and "Traceback" not in text
     )
+
+
+def test_cli_split_names(source_dataset: Path, tmp_path: Path) -> None:
+    # the split names of every command: train, val, all (the default: every sequence)
+    code, text = run(str(source_dataset), "-o", str(tmp_path / "copy.zarr"), "--split", "test")
+    assert code == 2 and "'test' is not one of 'train', 'val', 'all'" in text
+    code, text = run(str(source_dataset), "-o", str(tmp_path / "all.zarr"), "--split", "all")
+    assert code == 0 and text.startswith("exported 3 sequence(s), 28 frames")
 
 
 def test_cli_existing_output(source_dataset: Path, tmp_path: Path) -> None:

@@ -190,7 +190,7 @@ def test_cut_logs_ingest_their_complete_part_or_fail_in_one_line(tmp_path, kind)
     outcomes = []
     for offset in _cuts(kind, data):
         where, target = _cut_copy(log, cut_file, offset, tmp_path / f"cut{offset}")
-        inspected = hl.invoke(["inspect", str(where), "--json"])
+        inspected = hl.invoke(["inspect", str(where), "--json", "-"])
         out = tmp_path / f"cut{offset}.zarr"
         result = hl.invoke(["ingest", str(where), "-o", str(out), "--rig", str(rig), "--json", "-"])
         expected = _expected_frames(kind, log, data, offset)

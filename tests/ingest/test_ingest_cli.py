@@ -12,7 +12,7 @@ from support.real_data import UMRR_CAPTURE, real_file
 
 def test_inspect_real_umrr_capture() -> None:
     capture = real_file(UMRR_CAPTURE)
-    result = CliRunner().invoke(cli, ["inspect", str(capture), "--json"])
+    result = CliRunner().invoke(cli, ["inspect", str(capture), "--json", "-"])
     assert result.exit_code == 0, result.output
     (source,) = json.loads(result.output)["sources"]
     assert source["format"] == "pcap"
@@ -31,7 +31,7 @@ def test_inspect_and_ingest_simulated_style_folder(tmp_path) -> None:
     log = write_log(tmp_path / "drive.mcap", "mcap", seconds=1.0)
     rig = write_rig(tmp_path / "rig.toml")
     runner = CliRunner()
-    result = runner.invoke(cli, ["inspect", str(log.path), "--json"])
+    result = runner.invoke(cli, ["inspect", str(log.path), "--json", "-"])
     assert result.exit_code == 0, result.output
     streams = json.loads(result.output)["sources"][0]["streams"]
     kinds = {s["name"]: s["kind"] for s in streams}

@@ -98,7 +98,7 @@ def test_inspect_cli_prints_what_a_target_list_capture_carries(tmp_path) -> None
 
 def test_inspect_real_target_list_capture_says_it_holds_no_cube() -> None:
     capture = real_file(UMRR_CAPTURE)
-    result = CliRunner().invoke(cli, ["inspect", str(capture), "--json"])
+    result = CliRunner().invoke(cli, ["inspect", str(capture), "--json", "-"])
     assert result.exit_code == 0, result.output
     (source,) = json.loads(result.output)["sources"]
     radar = {s["name"]: s for s in source["streams"]}["udp:55555"]

@@ -43,6 +43,7 @@ def test_labels_cli_json_and_options(labels_dataset: Callable[..., Path]) -> Non
         "0.1",
         "--occluded-occupied-observed",
         "--json",
+        "-",
     )
     assert result.exit_code == 0, result.output
     data = json.loads(result.output)
@@ -62,7 +63,7 @@ def test_labels_cli_json_and_options(labels_dataset: Callable[..., Path]) -> Non
     result = _run(str(path), "--res", "1.0")
     assert result.exit_code == 1
     assert result.output.count("\n") == 1 and "pass --overwrite" in result.output
-    result = _run(str(path), "--res", "1.0", "--overwrite", "--workers", "1", "--json")
+    result = _run(str(path), "--res", "1.0", "--overwrite", "--workers", "1", "--json", "-")
     assert result.exit_code == 0 and json.loads(result.output)["label_config"]["ground"] == "height"
 
 

@@ -62,16 +62,28 @@ def test_train_and_predict(dataset: Path, tmp_path: Path) -> None:
     preds = tmp_path / "preds.zarr"
     result = runner.invoke(
         cli,
-        ["predict", str(run), str(dataset), "-o", str(preds), "--device", "cpu", "--no-progress"],
+        [
+            *("predict", str(run), str(dataset), "-o", str(preds), "--device", "cpu"),
+            *("--no-progress", "--json", "-"),
+        ],
     )
     assert result.exit_code == 0, result.output
-    assert "wrote" in result.stdout
+    summary = json.loads(result.stdout)
+    assert summary["path"] == str(preds) and summary["split"] == "val" and summary["res"] == "0.4"
+    assert summary["sequences"] == 1 and summary["frames"] == 4  # seq-c, the val split
     assert open_predictions(preds).grid.shape == (150, 190)
+    # the spellings of 0.1 (--out, and --workers for DataLoader processes) still work,
+    # each with one deprecation line
     result = runner.invoke(
-        cli, ["train", str(dataset), "--resume", "--no-progress", "-o", str(run)]
+        cli,
+        ["train", str(dataset), "--resume", "--no-progress", "--workers", "0", "--out", str(run)],
     )
     assert result.exit_code == 0, result.output
     assert result.stdout.startswith("1 epochs")
+    assert result.stderr.splitlines() == [
+        "warning: --workers is deprecated; use --loader-workers (removed in 0.3)",
+        "warning: --out is deprecated; use --output (removed in 0.3)",
+    ]
 
 
 def test_one_line_errors(dataset: Path, tmp_path: Path) -> None:

@@ -99,7 +99,7 @@ def test_labels_cli_on_dask_equals_serial(tmp_path, dask_cluster, monkeypatch) -
     monkeypatch.chdir(dask.parent)
     runner = CliRunner()
     args = ["labels", dask.name, "--res", "2.0"]
-    result = runner.invoke(cli, [*args, "--scheduler", dask_cluster.address, "--json"])
+    result = runner.invoke(cli, [*args, "--scheduler", dask_cluster.address, "--json", "-"])
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
     assert data["sequences_labelled"] == 3 and data["sequences_skipped"] == 0

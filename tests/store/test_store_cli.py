@@ -24,7 +24,7 @@ def test_info_text(good_dataset: Path) -> None:
 
 
 def test_info_json(good_dataset: Path, tmp_path: Path) -> None:
-    code, out = run("info", str(good_dataset), "--json")
+    code, out = run("info", str(good_dataset), "--json", "-")
     assert code == 0
     info = json.loads(out)
     assert info["format_version"] == "1.0" and info["frames"] == 25
@@ -33,8 +33,25 @@ def test_info_json(good_dataset: Path, tmp_path: Path) -> None:
         ("drive-0000", "train", 20),
         ("drive-0001", "val", 5),
     ]
-    code, _ = run("info", str(good_dataset), "--json", "-o", str(tmp_path / "info.json"))
+    code, out = run("info", str(good_dataset), "--json", str(tmp_path / "info.json"))
     assert code == 0 and json.loads((tmp_path / "info.json").read_text()) == info
+    assert "rdbev-dataset 1.0" in out  # the text still goes to stdout
+    card = tmp_path / "CARD.md"
+    code, out = run("info", str(good_dataset), "--json", "-", "--markdown", "-o", str(card))
+    assert code == 0 and json.loads(out) == info and card.read_text().startswith("# good.zarr")
+
+
+def test_info_json_flag_of_0_1(good_dataset: Path, tmp_path: Path) -> None:
+    # the old flag spellings: `--json` (JSON on stdout), `--json -o FILE` (JSON to FILE)
+    deprecated = ["warning: --json without a value is deprecated; use --json - (removed in 0.3)"]
+    info = json.loads(CliRunner().invoke(cli, ["info", str(good_dataset), "--json", "-"]).stdout)
+    result = CliRunner().invoke(cli, ["info", str(good_dataset), "--json"])
+    assert result.exit_code == 0 and json.loads(result.stdout) == info
+    assert result.stderr.splitlines() == deprecated
+    path = tmp_path / "info.json"
+    result = CliRunner().invoke(cli, ["info", str(good_dataset), "--json", "-o", str(path)])
+    assert result.exit_code == 0 and result.stdout == "" and json.loads(path.read_text()) == info
+    assert result.stderr.splitlines() == deprecated
 
 
 def test_info_markdown_card(good_dataset: Path, tmp_path: Path) -> None:
@@ -64,8 +81,8 @@ def test_info_markdown_card(good_dataset: Path, tmp_path: Path) -> None:
 def test_info_errors(tmp_path: Path, good_dataset: Path) -> None:
     code, out = run("info", str(tmp_path / "none.zarr"))
     assert code == 1 and out.startswith("error: no dataset at") and "Traceback" not in out
-    code, out = run("info", str(good_dataset), "--json", "--markdown")
-    assert code == 2 and "give --json or --markdown, not both" in out
+    code, out = run("info", str(good_dataset), "--json", "-", "--markdown")
+    assert code == 2 and "--json - and --markdown both print on stdout" in out
     code, out = run("info", "http://127.0.0.1:9/x.zarr", "--storage-option", "novalue")
     assert code == 1 and "error: storage option 'novalue' is not KEY=VALUE" in out
     code, out = run("info", str(good_dataset), "--storage-option", "anon=true")
@@ -76,7 +93,7 @@ def test_validate_ok_and_problems(dataset_copy: Callable[[], Path]) -> None:
     path = dataset_copy()
     code, out = run("validate", str(path))
     assert code == 0 and out.startswith(f"valid: {path}")
-    code, out = run("validate", str(path), "--json")
+    code, out = run("validate", str(path), "--json", "-")
     assert code == 0 and json.loads(out) == {"valid": True, "problems": [], "warnings": []}
     flip_byte_in_chunk(path / "sequences/drive-0000/radar/cube/c/0/0/0/0/0/0", 2, 16)
     code, out = run("validate", str(path))
@@ -85,7 +102,7 @@ def test_validate_ok_and_problems(dataset_copy: Callable[[], Path]) -> None:
     assert "sequences/drive-0000/radar/cube: frame 2 (chunk 2): crc32c checksum mismatch" in out
     code, out = run("validate", str(path), "--no-data")
     assert code == 0
-    code, out = run("validate", str(path), "--json")
+    code, out = run("validate", str(path), "--json", "-")
     assert code == 1 and json.loads(out)["valid"] is False
 
 

@@ -72,7 +72,7 @@ def test_validate_warns_about_partial_files(dataset_copy: Callable[[], Path]) ->
     assert result.exit_code == 0, result.output
     assert result.output.splitlines()[0].startswith("valid: ")
     assert result.output.splitlines()[1] == f"  warning: {warning}"
-    result = CliRunner().invoke(cli, ["validate", str(path), "--no-data", "--json"])
+    result = CliRunner().invoke(cli, ["validate", str(path), "--no-data", "--json", "-"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
     assert report == {"valid": True, "problems": [], "warnings": [warning]}

@@ -70,8 +70,8 @@ def test_remote_read_equals_local(served: tuple[Server, Path]) -> None:
 def test_remote_cli_and_missing_url(served: tuple[Server, Path]) -> None:
     server, folder = served
     runner = CliRunner()
-    remote = runner.invoke(cli, ["info", server.url("good.zarr"), "--json"])
-    local = runner.invoke(cli, ["info", str(folder / "good.zarr"), "--json"])
+    remote = runner.invoke(cli, ["info", server.url("good.zarr"), "--json", "-"])
+    local = runner.invoke(cli, ["info", str(folder / "good.zarr"), "--json", "-"])
     assert remote.exit_code == 0 and local.exit_code == 0
     assert remote.output.replace(server.url("good.zarr"), "X") == local.output.replace(
         str(folder / "good.zarr"), "X"

@@ -117,9 +117,9 @@ def test_s3_read_equals_local(s3: S3) -> None:
 
 @pytest.mark.timeout(120)
 def test_s3_cli_info_validate_eval(s3: S3) -> None:
-    code, remote = invoke("info", s3.url("ds.zarr"), "--json", *s3_options(s3))
+    code, remote = invoke("info", s3.url("ds.zarr"), "--json", "-", *s3_options(s3))
     assert code == 0, remote
-    code, local = invoke("info", str(s3.local / "ds.zarr"), "--json")
+    code, local = invoke("info", str(s3.local / "ds.zarr"), "--json", "-")
     assert code == 0
     assert remote.replace(s3.url("ds.zarr"), "X") == local.replace(str(s3.local / "ds.zarr"), "X")
 

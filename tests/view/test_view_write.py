@@ -168,6 +168,7 @@ def test_cli_json_and_error_lines(
             "-o",
             str(out),
             "--json",
+            "-",
         ],
     )
     assert result.exit_code == 0, result.output

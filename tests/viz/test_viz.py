@@ -88,7 +88,8 @@ def test_cli_viz_and_chirps(dataset: Path, tmp_path: Path) -> None:
     runner = CliRunner()
     out = tmp_path / "f.png"
     result = runner.invoke(
-        cli, ["viz", str(dataset), "--frame", "seq-a:0", "--res", "2", "-o", str(out), "--json"]
+        cli,
+        ["viz", str(dataset), "--frame", "seq-a:0", "--res", "2", "-o", str(out), "--json", "-"],
     )
     assert result.exit_code == 0, result.output
     assert json.loads(result.output)["panels"] == ["rd", "gt"]
