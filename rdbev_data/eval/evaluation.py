@@ -10,6 +10,7 @@ import numpy as np
 
 from ..config import GridSpec, format_res
 from ..errors import EvalError, LabelError
+from ..split import SPLITS as DATASET_SPLITS
 from ..store import CheckedArray
 from .accumulate import EvalAccumulator
 from .bands import PAPER_BANDS, Band
@@ -19,7 +20,8 @@ from .result import EvalResult
 
 __all__ = ["SPLITS", "evaluate", "open_dataset_arg", "parse_res", "parse_split"]
 
-SPLITS = ("train", "val", "all")
+# the dataset's splits, and "all": every sequence (what every --split of the CLI takes)
+SPLITS = (*DATASET_SPLITS, "all")
 _GRID_FIELDS = ("res_m", "x_min_m", "x_max_m", "y_min_m", "y_max_m")
 BLOCK_FRAMES = 64
 

@@ -9,11 +9,10 @@ from typing import Any
 
 import numpy as np
 
+from ..split import SPLITS
 from ._reader import Dataset
 
 __all__ = ["dataset_card", "dataset_summary", "summary_text"]
-
-_ALWAYS_SPLITS = ("train", "val")
 
 
 def dataset_summary(ds: Dataset) -> dict[str, Any]:
@@ -21,7 +20,7 @@ def dataset_summary(ds: Dataset) -> dict[str, Any]:
     record = ds.record
     coverage = ds.label_coverage()
     n_seq = len(ds.sequences())
-    splits = dict.fromkeys(_ALWAYS_SPLITS, 0) | ds.splits()
+    splits = dict.fromkeys(SPLITS, 0) | ds.splits()
     sequences = []
     points = 0
     duration_s = 0.0
