@@ -17,6 +17,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+import types
+import typing
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -372,67 +374,50 @@ def _check(ok: bool, name: str, value: Any, expected: str) -> None:
 
 
 def _coerce(cls: type, section: str, data: dict[str, Any]) -> Any:
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - fields)
     if unknown:
         raise ConfigError(
             f"unknown key(s) {', '.join(repr(k) for k in unknown)} in [{section}]; "
             f"known keys: {', '.join(sorted(fields))}"
         )
-    defaults = cls()
-    kwargs: dict[str, Any] = {}
-    for key, value in data.items():
-        default = getattr(defaults, key)
-        kwargs[key] = _coerce_value(f"{section}.{key}", value, default)
-    return cls(**kwargs)
+    hints = typing.get_type_hints(cls)
+    return cls(
+        **{key: _coerce_value(f"{section}.{key}", value, hints[key]) for key, value in data.items()}
+    )
 
 
-def _coerce_value(name: str, value: Any, default: Any) -> Any:
-    if isinstance(default, bool):
+def _coerce_value(name: str, value: Any, hint: Any) -> Any:
+    """``value`` read from TOML, checked against and converted to the field's type hint
+    (``bool``, ``int``, ``float``, ``str``, ``X | None``, ``tuple[X, ...]``)."""
+    if hint is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{name} = {value!r} must be true or false")
         return value
-    if isinstance(default, float):
+    if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{name} = {value!r} must be a number")
         try:
             return float(value)
         except OverflowError:  # an int beyond float range (TOML integers are unbounded)
             raise ConfigError(f"{name} = {value!r} is too large for a number") from None
-    if isinstance(default, int):
+    if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{name} = {value!r} must be an integer")
         return value
-    if isinstance(default, str) or default is None:
+    if hint is str:
         if not isinstance(value, str):
             raise ConfigError(f"{name} = {value!r} must be a string")
         return value
-    if isinstance(default, tuple):
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType) and type(None) in args:
+        (inner,) = (a for a in args if a is not type(None))
+        return None if value is None else _coerce_value(name, value, inner)
+    if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
         if not isinstance(value, list):
             raise ConfigError(f"{name} = {value!r} must be a list")
-        inner = default[0] if default else None
-        if name.endswith("chirp_tx"):
-            return tuple(
-                tuple(
-                    _coerce_value(f"{name}[{i}][{j}]", v, 0)
-                    for j, v in enumerate(_as_list(name, item))
-                )
-                for i, item in enumerate(value)
-            )
-        if inner is None:
-            inner = (
-                ""
-                if name.endswith(("topics", "labels"))
-                else (0 if name.endswith("ports") else 0.0)
-            )
-        return tuple(_coerce_value(f"{name}[{i}]", v, inner) for i, v in enumerate(value))
-    raise ConfigError(f"{name} has an unsupported type")  # pragma: no cover - guarded by fields
-
-
-def _as_list(name: str, value: Any) -> list[Any]:
-    if not isinstance(value, list):
-        raise ConfigError(f"{name} entries must be lists of TX indices, got {value!r}")
-    return value
+        return tuple(_coerce_value(f"{name}[{i}]", v, args[0]) for i, v in enumerate(value))
+    raise ConfigError(f"{name} has an unsupported type {hint!r}")  # pragma: no cover
 
 
 def rig_from_dict(data: dict[str, Any], where: str = "rig") -> RigConfig:

@@ -1,11 +1,14 @@
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import pytest
 
 from rdbev_data.config import (
     GridSpec,
     LabelConfig,
     SyncConfig,
+    _coerce,  # the section reader every rig section goes through
     default_rig,
     format_res,
     load_rig,
@@ -98,3 +101,47 @@ def test_sync_default_offset_is_half_radar_period() -> None:
 def test_label_config_validation() -> None:
     with pytest.raises(ConfigError, match="labels.bin_deg"):
         LabelConfig(bin_deg=0)
+
+
+@dataclass(frozen=True)
+class _Section:
+    """Fields whose names and defaults say nothing of their types."""
+
+    speeds: tuple[int, ...] = ()
+    names_ports: tuple[str, ...] = ()
+    limit: float | None = None
+    pairs: tuple[tuple[int, ...], ...] = ()
+    on: bool = False
+
+
+def test_field_types_come_from_type_hints() -> None:
+    got = _coerce(
+        _Section,
+        "s",
+        {"speeds": [1, 2], "names_ports": ["a"], "limit": 2, "pairs": [[0], [1, 2]], "on": True},
+    )
+    assert got == _Section((1, 2), ("a",), 2.0, ((0,), (1, 2)), True)
+    assert isinstance(got.limit, float)
+    for data, match in [
+        ({"speeds": [1.5]}, r"s\.speeds\[0\] = 1\.5 must be an integer"),
+        ({"names_ports": [55555]}, r"s\.names_ports\[0\] = 55555 must be a string"),
+        ({"limit": "far"}, r"s\.limit = 'far' must be a number"),
+        ({"pairs": [3]}, r"s\.pairs\[0\] = 3 must be a list"),
+        ({"on": 1}, r"s\.on = 1 must be true or false"),
+        ({"speed": [1]}, r"unknown key\(s\) 'speed' in \[s\]"),
+    ]:
+        with pytest.raises(ConfigError, match=match):
+            _coerce(_Section, "s", data)
+
+
+def test_every_rig_field_reads_back_from_toml() -> None:
+    rig = rig_from_dict(
+        {
+            "radar": {"udp_ports": [55555], "topics": ["/r"], "rx_gain": [1, 2, 1, 1, 1, 1, 1, 1]},
+            "lidar": {"topics": ["/l"]},
+        }
+    )
+    assert rig.radar.udp_ports == (55555,) and rig.radar.topics == ("/r",)
+    assert rig.radar.rx_gain == (1.0, 2.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    assert all(isinstance(g, float) for g in rig.radar.rx_gain)
+    assert rig_from_dict(rig_to_dict(rig)) == rig
