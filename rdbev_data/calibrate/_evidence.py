@@ -1,0 +1,128 @@
+"""One sequence's evidence for calibration: speeds, radar maps and labelled cells.
+
+:func:`sequence_evidence` is the per-sequence task of ``rdbev calibrate`` (one executor
+task, like ``rdbev labels``): one pass over the frames reads each cube, LiDAR scan and
+label grid, registers the scan on the previous one (:mod:`._odometry`), keeps the
+cube's Doppler x azimuth spectrum (:mod:`._doppler`) and its range x direction maps
+(:mod:`._mount`: Capon's once the LiDAR says the ego moves), and the occupied cells; after the pass the radar's speeds are found
+around the LiDAR's.  Nothing is written.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..config import GridSpec, RadarConfig
+from ._doppler import DopplerSpeed, single_tx_chirp
+from ._mount import CAPON_MIN_SPEED_MPS, CellMask, MountSamples, RadarMaps
+from ._odometry import LidarMotion, ScanRegistration
+
+__all__ = ["SequenceEvidence", "grid_of", "sequence_evidence"]
+
+ProgressFn = Callable[[str, int, int], None]
+# Frames per jackknife stretch of the mount search.
+_BLOCK_FRAMES = 12
+
+
+@dataclass(frozen=True)
+class SequenceEvidence:
+    """What one sequence tells about the rig (times in int64 ns, LiDAR clock).
+
+    ``radar_time_ns`` / ``radar_speed_mps`` (n,) per frame (NaN without a LiDAR speed to
+    start from); ``lidar`` the scan-to-scan ego motion; ``mount`` the search samples.
+    """
+
+    seq_id: str
+    frames: int
+    radar_time_ns: np.ndarray
+    radar_speed_mps: np.ndarray
+    lidar: LidarMotion
+    mount: MountSamples
+
+
+def grid_of(attrs: dict[str, Any]) -> GridSpec:
+    """The BEV grid of a label record."""
+    grid = attrs.get("grid", {})
+    return GridSpec(
+        res_m=float(grid["res_m"]),
+        x_min_m=float(grid["x_min_m"]),
+        x_max_m=float(grid["x_max_m"]),
+        y_min_m=float(grid["y_min_m"]),
+        y_max_m=float(grid["y_max_m"]),
+    )
+
+
+def _at(times_ns: np.ndarray, motion: LidarMotion, values: np.ndarray) -> np.ndarray:
+    if len(motion) == 0:
+        return np.zeros(len(times_ns))
+    if len(motion) == 1:
+        return np.full(len(times_ns), float(values[0]))
+    out: np.ndarray = np.interp(
+        times_ns.astype(np.float64), motion.time_ns.astype(np.float64), values
+    )
+    return out
+
+
+def sequence_evidence(
+    location: str,
+    seq_id: str,
+    res_key: str,
+    radar: RadarConfig,
+    offset_range_m: float,
+    storage_options: dict[str, Any] | None = None,
+    progress: ProgressFn | None = None,
+) -> SequenceEvidence:
+    """Gather one sequence's evidence (a top-level function, so processes can run it)."""
+    from ..store import open_dataset
+
+    reader = open_dataset(location, storage_options).sequence(seq_id)
+    labels = reader.labels(res_key)
+    grid = grid_of(reader.label_attrs(res_key))
+    mask = CellMask.build(grid, radar, offset_range_m)
+    doppler = DopplerSpeed(radar)
+    maps = RadarMaps(radar, single_tx_chirp(radar))
+    registration = ScanRegistration()
+    radar_ns = np.asarray(reader.radar_time_ns, np.int64)
+    lidar_ns = np.asarray(reader.lidar_time_ns, np.int64)
+    n = reader.n_frames
+    spectra, plain, mirrored, capon = [], [], [], []
+    cells, cell_frame = [], []
+    for i in range(n):
+        registration.add(reader.points(i), int(lidar_ns[i]))
+        cube = reader.cube(i)
+        spectra.append(doppler.spectrum(cube))
+        # The speed over the last scan interval says whether the radar moved.
+        moving = abs(registration.last_speed_mps) >= CAPON_MIN_SPEED_MPS
+        a, b = maps.maps(cube, capon=moving)
+        plain.append(a)
+        mirrored.append(b)
+        capon.append(moving)
+        occupied = mask.cells(np.asarray(labels[i]))
+        cells.append(occupied)
+        cell_frame.append(np.full(len(occupied), i, np.int64))
+        if progress is not None:
+            progress(seq_id, i + 1, n)
+    motion = registration.motion()
+    prior = _at(radar_ns, motion, motion.speed_mps)
+    speeds = np.full(n, np.nan)
+    if len(motion):
+        for i, spectrum in enumerate(spectra):
+            speeds[i] = doppler.best_speed(spectrum, float(prior[i]))
+    empty_map = np.zeros((0, radar.n_range, maps.sines.size), np.float32)
+    samples = MountSamples(
+        cells_xy=np.concatenate(cells) if n else np.zeros((0, 2)),
+        cell_frame=np.concatenate(cell_frame) if n else np.zeros(0, np.int64),
+        maps=np.stack(plain) if n else empty_map,
+        mirrored_maps=np.stack(mirrored) if n else empty_map,
+        dt_s=(radar_ns - lidar_ns).astype(np.float64) * 1e-9,
+        speed_mps=_at(lidar_ns, motion, motion.speed_mps),
+        lateral_mps=_at(lidar_ns, motion, motion.lateral_mps),
+        yaw_rate_rps=_at(lidar_ns, motion, motion.yaw_rate_rps),
+        capon=np.asarray(capon, bool),
+        block=np.arange(n, dtype=np.int64) // _BLOCK_FRAMES,
+    )
+    return SequenceEvidence(seq_id, n, radar_ns, speeds, motion, samples)

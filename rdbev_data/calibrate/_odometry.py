@@ -1,0 +1,166 @@
+"""Ego motion from the LiDAR: scan-to-scan registration (open3d ICP).
+
+Consecutive scans ``j - 1`` and ``j`` are registered point-to-plane (open3d's
+``registration_icp`` with a tight Tukey robust kernel, so moving objects do not pull the
+fit) after voxel down-sampling (the ground sparsely: it fixes height and tilt only).  The registration gives the pose of scan j's LiDAR
+frame in scan j-1's; its planar translation over the time between the scans is the mean
+ego speed over that interval, which belongs to the interval's midpoint (exact for a
+constant acceleration), and its yaw over the same time is the yaw rate.  Each fit starts
+from the previous one (constant velocity), which is also what keeps ICP in its basin
+when the ego drives fast.  The first fit of a sequence (and the one after a failed
+fit) has no previous motion to start from: at 10 m/s the scans lie a metre apart, twice
+the correspondence bound, and ICP from standstill would settle short.  So it starts
+from each of :data:`START_STEPS_M` along the LiDAR's x axis (0 to 3 m per scan, i.e.
+up to 30 m/s at 10 Hz, and a little reversing) and keeps the fit that matched the most
+points.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+
+__all__ = ["START_STEPS_M", "LidarMotion", "OdometryOptions", "ScanRegistration"]
+
+#: Forward steps (m per scan) a fit without a previous motion starts from.
+START_STEPS_M = (0.0, -0.5, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+#: A fit that matched fewer points than this fraction is not started from.
+_TRUSTED_FITNESS = 0.5
+
+
+@dataclass(frozen=True)
+class OdometryOptions:
+    """Registration knobs (metres).  Points above ``ground_z_m`` (LiDAR frame) within
+    ``max_range_m`` are down-sampled to ``voxel_m``; ground points (below it) within
+    ``ground_range_m`` only to ``ground_voxel_m``: they hold height and tilt but say
+    nothing about motion along the road, and would otherwise be most of the cloud.
+    ``max_correspondence_m`` bounds a match, ``tukey_m`` is the robust kernel's scale
+    (tight, so a vehicle driving along with the ego is not taken for the world)."""
+
+    ground_z_m: float = -1.6
+    voxel_m: float = 0.4
+    ground_voxel_m: float = 2.0
+    max_range_m: float = 45.0
+    ground_range_m: float = 30.0
+    max_correspondence_m: float = 0.5
+    tukey_m: float = 0.1
+    iterations: int = 30
+
+
+@dataclass(frozen=True)
+class LidarMotion:
+    """Ego motion between consecutive LiDAR scans of one sequence (M intervals).
+
+    ``time_ns`` int64 (M,) the midpoints of the intervals (LiDAR clock), ``speed_mps``
+    float64 (M,) the mean speed over each interval (negative when reversing),
+    ``lateral_mps`` (M,) the mean velocity along its y axis (the LiDAR's own yaw on the
+    vehicle shows here), ``yaw_rate_rps`` (M,) rad/s, ``fitness`` (M,) the fraction of
+    points ICP matched.
+    """
+
+    time_ns: np.ndarray
+    speed_mps: np.ndarray
+    lateral_mps: np.ndarray
+    yaw_rate_rps: np.ndarray
+    fitness: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.time_ns.shape[0])
+
+
+class ScanRegistration:
+    """Registers each scan on the previous one; feed scans in time order with :meth:`add`."""
+
+    def __init__(self, options: OdometryOptions | None = None) -> None:
+        self.options = options or OdometryOptions()
+        self._previous: o3d.geometry.PointCloud | None = None
+        self._previous_ns = 0
+        self._guess: np.ndarray | None = None
+        self._times: list[int] = []
+        self._speeds: list[float] = []
+        self._lateral: list[float] = []
+        self._rates: list[float] = []
+        self._fitness: list[float] = []
+
+    def _cloud(self, points: np.ndarray) -> o3d.geometry.PointCloud:
+        opts = self.options
+        xyz = np.asarray(points[:, :3], np.float64)
+        r2 = np.einsum("ij,ij->i", xyz, xyz)
+        finite = np.isfinite(xyz).all(1)
+        ground = xyz[:, 2] < opts.ground_z_m + 0.1
+        above = xyz[finite & ~ground & (r2 < opts.max_range_m**2)]
+        below = xyz[finite & ground & (r2 < opts.ground_range_m**2)]
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(above))
+        cloud = cloud.voxel_down_sample(opts.voxel_m)
+        floor = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(below))
+        cloud += floor.voxel_down_sample(opts.ground_voxel_m)
+        cloud.estimate_normals(
+            o3d.geometry.KDTreeSearchParamHybrid(radius=3 * opts.voxel_m, max_nn=20)
+        )
+        return cloud
+
+    def add(self, points: np.ndarray, time_ns: int) -> None:
+        """Scan float32 (N, >=3) (LiDAR frame) taken at ``time_ns``."""
+        cloud = self._cloud(points)
+        previous, self._previous = self._previous, cloud
+        dt_ns = time_ns - self._previous_ns
+        self._previous_ns = time_ns
+        if previous is None or dt_ns <= 0 or len(cloud.points) < 50 or len(previous.points) < 50:
+            self._guess = None
+            return
+        if self._guess is not None:
+            result = self._register(cloud, previous, self._guess)
+        else:
+            starts = []
+            for step in START_STEPS_M:
+                guess = np.eye(4)
+                guess[0, 3] = step
+                starts.append(self._register(cloud, previous, guess))
+            result = max(starts, key=lambda r: (r.fitness, -r.inlier_rmse))
+        pose = np.asarray(result.transformation)
+        self._guess = pose if result.fitness >= _TRUSTED_FITNESS else None
+        dt = dt_ns * 1e-9
+        turn = math.atan2(pose[1, 0], pose[0, 0])
+        # The chord between two poses on an arc runs at half the turn from the first
+        # one's axes: turned back by that, it is the velocity in the midpoint's axes.
+        c, s = math.cos(turn / 2), math.sin(turn / 2)
+        forward = c * pose[0, 3] + s * pose[1, 3]
+        lateral = -s * pose[0, 3] + c * pose[1, 3]
+        self._times.append(time_ns - dt_ns // 2)
+        self._speeds.append(math.copysign(math.hypot(forward, lateral), forward) / dt)
+        self._lateral.append(lateral / dt)
+        self._rates.append(turn / dt)
+        self._fitness.append(float(result.fitness))
+
+    def _register(
+        self, cloud: o3d.geometry.PointCloud, previous: o3d.geometry.PointCloud, guess: np.ndarray
+    ) -> o3d.pipelines.registration.RegistrationResult:
+        opts = self.options
+        method = o3d.pipelines.registration.TransformationEstimationPointToPlane(
+            o3d.pipelines.registration.TukeyLoss(k=opts.tukey_m)
+        )
+        return o3d.pipelines.registration.registration_icp(
+            cloud,
+            previous,
+            opts.max_correspondence_m,
+            guess,
+            method,
+            o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=opts.iterations),
+        )
+
+    @property
+    def last_speed_mps(self) -> float:
+        """The speed over the latest interval (0 before the second scan)."""
+        return self._speeds[-1] if self._speeds else 0.0
+
+    def motion(self) -> LidarMotion:
+        return LidarMotion(
+            np.asarray(self._times, np.int64),
+            np.asarray(self._speeds, np.float64),
+            np.asarray(self._lateral, np.float64),
+            np.asarray(self._rates, np.float64),
+            np.asarray(self._fitness, np.float64),
+        )
