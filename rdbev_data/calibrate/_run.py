@@ -339,9 +339,16 @@ def calibrated_rig(rig: RigConfig, report: CalibrationReport) -> RigConfig:
 
 
 def write_rig(path: str | Path, rig: RigConfig) -> Path:
-    """Write ``rig`` as TOML to ``path`` (the folder must exist)."""
+    """Write ``rig`` as TOML to ``path`` (the folder must exist), under a temporary name
+    renamed into place, so a failed write leaves an earlier file as it was."""
     target = Path(path)
-    target.write_text(rig_to_toml(rig), encoding="utf-8")
+    partial = target.with_name(f".{target.name}.partial")
+    try:
+        partial.write_text(rig_to_toml(rig), encoding="utf-8")
+        os.replace(partial, target)
+    except OSError as exc:
+        partial.unlink(missing_ok=True)
+        raise ConfigError(f"{target}: cannot write the rig ({exc.strerror or exc})") from exc
     return target
 
 
