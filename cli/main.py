@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "info": "Summarise a dataset (or write its dataset card with --markdown).",
     "validate": "Check a dataset against its schemas, shapes and checksums.",
     "labels": "Build visibility-aware BEV labels at a resolution.",
+    "calibrate": "Estimate the radar's mount and time offset from the data; check the rig.",
     "baselines": "Write baseline predictions (random prior, range energy).",
     "train": "Train the reference RD-to-BEV model (needs the torch extra).",
     "predict": "Write a trained model's predictions (needs the torch extra).",
