@@ -10,9 +10,10 @@ from the previous one (constant velocity), which is also what keeps ICP in its b
 when the ego drives fast.  The first fit of a sequence (and the one after a failed
 fit) has no previous motion to start from: at 10 m/s the scans lie a metre apart, twice
 the correspondence bound, and ICP from standstill would settle short.  So it starts
-from each of :data:`START_STEPS_M` along the LiDAR's x axis (0 to 3 m per scan, i.e.
-up to 30 m/s at 10 Hz, and a little reversing) and keeps the fit that matched the most
-points.
+from each of :data:`START_SPEEDS_MPS` (times the time between the scans) along the
+LiDAR's x axis and keeps the fit that matched the most points within
+:data:`_TIGHT_M` (within the correspondence bound, a fit that settled 0.2 m short
+matches as many points as the right one, only worse).
 """
 
 from __future__ import annotations
@@ -23,10 +24,13 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
-__all__ = ["START_STEPS_M", "LidarMotion", "OdometryOptions", "ScanRegistration"]
+__all__ = ["START_SPEEDS_MPS", "LidarMotion", "OdometryOptions", "ScanRegistration"]
 
-#: Forward steps (m per scan) a fit without a previous motion starts from.
-START_STEPS_M = (0.0, -0.5, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+#: Speeds (m/s, forward) a fit without a previous motion starts from: 5 m/s apart,
+#: half a metre between 10 Hz scans, about ICP's basin here.
+START_SPEEDS_MPS = (0.0, -5.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
+#: Correspondence distance (m) at which the candidate starts' fits are compared.
+_TIGHT_M = 0.15
 #: A fit that matched fewer points than this fraction is not started from.
 _TRUSTED_FITNESS = 0.5
 
@@ -114,12 +118,16 @@ class ScanRegistration:
         if self._guess is not None:
             result = self._register(cloud, previous, self._guess)
         else:
-            starts = []
-            for step in START_STEPS_M:
+            best = -1.0
+            for speed in START_SPEEDS_MPS:
                 guess = np.eye(4)
-                guess[0, 3] = step
-                starts.append(self._register(cloud, previous, guess))
-            result = max(starts, key=lambda r: (r.fitness, -r.inlier_rmse))
+                guess[0, 3] = speed * dt_ns * 1e-9
+                fit = self._register(cloud, previous, guess)
+                tight = o3d.pipelines.registration.evaluate_registration(
+                    cloud, previous, _TIGHT_M, fit.transformation
+                ).fitness
+                if tight > best:
+                    best, result = tight, fit
         pose = np.asarray(result.transformation)
         self._guess = pose if result.fitness >= _TRUSTED_FITNESS else None
         dt = dt_ns * 1e-9
