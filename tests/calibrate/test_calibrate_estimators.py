@@ -29,6 +29,8 @@ from rdbev_data.sim import (
     urban_profile,
 )
 
+from .reference import pose_agreement_reference
+
 RADAR = RadarConfig()
 
 
@@ -146,26 +148,6 @@ def test_lidar_speed_and_yaw_rate_from_registration() -> None:
 # -- mount ----------------------------------------------------------------------------
 
 
-def _reference_agreement(xy, frame, weight, maps, yaw, x, y, gate, u0, du) -> float:
-    """Plain numpy version of the kernel."""
-    dx, dy = xy[:, 0] - x, xy[:, 1] - y
-    forward = math.cos(yaw) * dx + math.sin(yaw) * dy
-    left = -math.sin(yaw) * dx + math.cos(yaw) * dy
-    r = np.hypot(forward, left)
-    fr = r / gate
-    fk = (left / np.where(r > 0, r, 1.0) - u0) / du
-    n_r, n_k = maps.shape[1:]
-    ok = (forward > 0) & (fr <= n_r - 1) & (fk >= 0) & (fk <= n_k - 1)
-    r0 = np.minimum(fr[ok].astype(int), n_r - 2)
-    k0 = np.minimum(fk[ok].astype(int), n_k - 2)
-    wr, wk = fr[ok] - r0, fk[ok] - k0
-    m = maps[frame[ok]]
-    rows = np.arange(len(r0))
-    top = m[rows, r0, k0] * (1 - wk) + m[rows, r0, k0 + 1] * wk
-    bottom = m[rows, r0 + 1, k0] * (1 - wk) + m[rows, r0 + 1, k0 + 1] * wk
-    return float((weight[ok] * (top * (1 - wr) + bottom * wr)).sum())
-
-
 def test_agreement_kernel_matches_numpy() -> None:
     rng = np.random.default_rng(0)
     maps = rng.normal(size=(3, 40, 17)).astype(np.float32)
@@ -174,7 +156,7 @@ def test_agreement_kernel_matches_numpy() -> None:
     weight = rng.normal(size=500)
     args = (maps, 0.05, 1.1, -0.2, 0.33, -0.5, 1.0 / 16)
     got = pose_agreement(xy, frame, weight, *args)
-    want = _reference_agreement(xy, frame, weight, *args)
+    want = pose_agreement_reference(xy, frame, weight, *args)
     assert got == pytest.approx(want, rel=1e-5, abs=1e-6)
 
 
