@@ -20,7 +20,16 @@ from rdbev_data.calibrate import (
 )
 from rdbev_data.store import open_dataset, parse_storage_options
 
-from .._common import echo_json, executor_options, reports_errors, storage_options_option
+from .._common import (
+    echo_report,
+    executor_options,
+    json_option,
+    reports_errors,
+    res_option,
+    split_option,
+    storage_options_option,
+    text_wanted,
+)
 
 
 def _value(value: float | None, unit: str) -> str:
@@ -102,17 +111,9 @@ def _check_rig_path(ctx: click.Context, param: click.Parameter, value: str | Non
 
 @click.command("calibrate")
 @click.argument("dataset")
-@click.option(
-    "--res", type=float, default=0.5, show_default=True, help="Resolution of the labels to use."
-)
-@click.option(
-    "--split",
-    type=click.Choice(("all", "train", "val")),
-    default="all",
-    show_default=True,
-    help="Sequences to calibrate on.",
-)
-@click.option("--json", "json_path", help="Write the report as JSON to this file ('-' for stdout).")
+@res_option(help="Resolution of the labels to use (m).")
+@split_option("Sequences to calibrate on.", default="all")
+@json_option("the report")
 @click.option(
     "--write-rig",
     "rig_path",
@@ -156,7 +157,7 @@ def command(
         TimeElapsedColumn(),
         console=console,
         transient=True,
-        disable=json_path == "-" or not console.is_terminal,
+        disable=not text_wanted(json_path) or not console.is_terminal,
     ) as bar:
         tasks: dict[str, Any] = {}
 
@@ -177,7 +178,4 @@ def command(
     if rig_path:
         rig = open_dataset(dataset, options).rig
         write_rig(rig_path, calibrated_rig(rig, report))
-    if json_path:
-        echo_json(report.to_dict(), json_path)
-    if json_path != "-":
-        click.echo(_text(report, rig_path))
+    echo_report(json_path, report.to_dict(), lambda: click.echo(_text(report, rig_path)))
