@@ -333,31 +333,34 @@ async def retrying(call: Callable[[], Awaitable[T]], policy: RetryPolicy, url: s
             failure = classify(exc, policy)
             if failure is None:
                 raise
-            if not failure.transient:
-                raise RemoteReadError(
-                    f"cannot read {what} at {url}: {failure.reason}; not retried: check the "
-                    "URL and that the server lets you read it",
-                    url,
-                    failure.reason,
-                ) from exc
-            if attempt == policy.retries:
-                seconds = time.monotonic() - started
-                reason = f"{failure.reason}, on all {policy.tries} tries in {seconds:.1f} s"
-                raise RemoteReadError(
-                    f"cannot read {what} at {url}: {reason}; the server or the network keeps "
-                    "failing: rerun later, or retry for longer with --storage-option "
-                    f"retries=N (now {policy.retries}) or timeout=SECONDS",
-                    url,
-                    reason,
-                ) from exc
-            wait = policy.wait_s(attempt, failure.retry_after_s)
-            log.debug(
-                "%s: %s; retry %d of %d in %.2f s",
+        # Raised here, outside the except block, the error carries no chain: its message
+        # holds the failure, and back-end errors (aiohttp's, with their header maps) do
+        # not pickle, so a chain would break the error's way out of a Dask worker.
+        if not failure.transient:
+            raise RemoteReadError(
+                f"cannot read {what} at {url}: {failure.reason}; not retried: check the "
+                "URL and that the server lets you read it",
                 url,
                 failure.reason,
-                attempt + 1,
-                policy.retries,
-                wait,
             )
-            await asyncio.sleep(wait)
-            attempt += 1
+        if attempt == policy.retries:
+            seconds = time.monotonic() - started
+            reason = f"{failure.reason}, on all {policy.tries} tries in {seconds:.1f} s"
+            raise RemoteReadError(
+                f"cannot read {what} at {url}: {reason}; the server or the network keeps "
+                "failing: rerun later, or retry for longer with --storage-option "
+                f"retries=N (now {policy.retries}) or timeout=SECONDS",
+                url,
+                reason,
+            )
+        wait = policy.wait_s(attempt, failure.retry_after_s)
+        log.debug(
+            "%s: %s; retry %d of %d in %.2f s",
+            url,
+            failure.reason,
+            attempt + 1,
+            policy.retries,
+            wait,
+        )
+        await asyncio.sleep(wait)
+        attempt += 1

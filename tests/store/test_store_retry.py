@@ -165,6 +165,9 @@ def test_retrying_tries_then_names_the_url() -> None:
         "--storage-option retries=N (now 3) or timeout=SECONDS"
     )
     assert caught.value.url == "http://h/x" and caught.value.reason.startswith("HTTP 503")
+    # no chain: aiohttp's errors (their header maps) do not pickle, and Dask pickles
+    # an error's whole chain (tblib) to send it from a worker
+    assert caught.value.__cause__ is None and caught.value.__context__ is None
     copy = pickle.loads(pickle.dumps(caught.value))  # crosses process pools intact
     assert (str(copy), copy.url, copy.reason) == (message, caught.value.url, caught.value.reason)
 
