@@ -2,7 +2,7 @@
 
     python examples/paper_tables.py drive.zarr --out runs/paper --epochs 50
     python examples/paper_tables.py sim.zarr --out /tmp/paper --preset tiny --epochs 10 \
-        --lr 1e-3 --augment mirror --device cpu --markdown   # the demo's settings
+        --lr 1e-3 --augment mirror --device cpu --markdown   # docs/RESULTS.md
 
 The dataset needs labels at 0.5, 0.4 and 0.35 m (``rdbev labels DATASET --res 0.4`` ...).
 Seven runs, each trained, predicted on the val split and evaluated with
