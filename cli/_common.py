@@ -8,7 +8,8 @@ import errno
 import functools
 import json
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -275,6 +276,43 @@ def echo_report(json_path: str | None, data: Any, text: str | Callable[[], None]
 def text_wanted(json_path: str | None) -> bool:
     """Whether a command prints its text: not when ``--json -`` put the JSON on stdout."""
     return json_path != JSON_STDOUT
+
+
+@contextmanager
+def sequence_progress(
+    label: str, json_path: str | None
+) -> Iterator[Callable[[str, int, int], None]]:
+    """A progress bar on stderr with one row per sequence, ``label SEQ [bar] done/total``,
+    shown on a terminal unless ``--json -`` owns stdout.  Yields the
+    ``progress(seq_id, done, total)`` callback the library's per-sequence stages take."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TaskID,
+        TextColumn,
+        TimeElapsedColumn,
+    )
+
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn(f"{label} {{task.description}}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+        disable=not text_wanted(json_path) or not console.is_terminal,
+    ) as bar:
+        tasks: dict[str, TaskID] = {}
+
+        def progress(seq_id: str, done: int, total: int) -> None:
+            if seq_id not in tasks:
+                tasks[seq_id] = bar.add_task(seq_id, total=total)
+            bar.update(tasks[seq_id], completed=done)
+
+        yield progress
 
 
 def predictions_summary(path: str, **record: Any) -> dict[str, Any]:

@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import click
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from rdbev_data.calibrate import (
     INSUFFICIENT,
@@ -26,9 +23,9 @@ from .._common import (
     json_option,
     reports_errors,
     res_option,
+    sequence_progress,
     split_option,
     storage_options_option,
-    text_wanted,
 )
 
 
@@ -149,23 +146,7 @@ def command(
       rdbev ingest logs/* --rig fixed.toml -o fixed.zarr && rdbev labels fixed.zarr --res 0.5
     """
     options = parse_storage_options(storage_options) or None
-    console = Console(stderr=True)
-    with Progress(
-        TextColumn("calibrate {task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-        disable=not text_wanted(json_path) or not console.is_terminal,
-    ) as bar:
-        tasks: dict[str, Any] = {}
-
-        def progress(seq_id: str, done: int, total: int) -> None:
-            if seq_id not in tasks:
-                tasks[seq_id] = bar.add_task(seq_id, total=total)
-            bar.update(tasks[seq_id], completed=done)
-
+    with sequence_progress("calibrate", json_path) as progress:
         report = calibrate(
             dataset,
             res,

@@ -5,8 +5,6 @@ from __future__ import annotations
 from typing import Any
 
 import click
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from rdbev_data.labels import LabelsReport, build_labels
 
@@ -17,7 +15,7 @@ from .._common import (
     json_option,
     reports_errors,
     res_option,
-    text_wanted,
+    sequence_progress,
 )
 
 
@@ -80,23 +78,7 @@ def command(
         )
         if value is not None
     }
-    console = Console(stderr=True)
-    with Progress(
-        TextColumn("labels {task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-        disable=not text_wanted(json_path) or not console.is_terminal,
-    ) as bar:
-        tasks: dict[str, Any] = {}
-
-        def progress(seq_id: str, done: int, total: int) -> None:
-            if seq_id not in tasks:
-                tasks[seq_id] = bar.add_task(seq_id, total=total)
-            bar.update(tasks[seq_id], completed=done)
-
+    with sequence_progress("labels", json_path) as progress:
         report = build_labels(
             dataset,
             res,
