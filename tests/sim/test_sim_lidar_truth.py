@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from rdbev_data.config import GridSpec, LidarConfig
@@ -125,16 +125,26 @@ def test_rasterize_axis_aligned_square_exactly() -> None:
     half=st.floats(0.05, 1.2),
     yaw=st.floats(0, math.pi),
 )
+@example(cx=1.0, cy=0.0, half=1.0078125, yaw=0.0)  # edges just past cell boundaries
 def test_rasterize_matches_dense_sampling(cx: float, cy: float, half: float, yaw: float) -> None:
     grid = GridSpec(res_m=0.5, x_min_m=0.0, x_max_m=5.0, y_min_m=-2.0, y_max_m=2.0)
     c, s = math.cos(yaw), math.sin(yaw)
-    local = np.array([[-half, -half / 2], [half, -half / 2], [half, half / 2], [-half, half / 2]])
-    poly = local @ np.array([[c, s], [-s, c]]) + np.array([cx, cy])
+
+    def box(hx: float, hy: float) -> np.ndarray:
+        local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        return local @ np.array([[c, s], [-s, c]]) + np.array([cx, cy])
+
+    poly = box(half, half / 2)
     rows, cols = rasterize_polygon(poly, grid)
     exact = set(zip(rows.tolist(), cols.tolist(), strict=True))
-    dense = _dense_cells(poly, grid)
+    n = 40
+    dense = _dense_cells(poly, grid, n)
     assert dense <= exact  # exact overlap finds every cell sampling finds
-    assert len(exact - dense) <= 4  # and adds only slivers thinner than the sampling
+    # and adds only slivers the sampling cannot see: a strip 2 sample spacings wide
+    # always holds a sample, so the box grown by that much finds every extra cell (an
+    # edge just past a cell boundary adds a whole row of such slivers)
+    grow = 2.0 * grid.res_m / n
+    assert exact - dense <= _dense_cells(box(half + grow, half / 2 + grow), grid, n)
 
 
 def test_truth_frame_and_file(tmp_path) -> None:
