@@ -1,7 +1,7 @@
 """Reproduce the paper's ablation tables: chirp configuration, RD structure, resolution.
 
-    python examples/paper_tables.py drive.zarr --out runs/paper --epochs 50
-    python examples/paper_tables.py sim.zarr --out /tmp/paper --preset tiny --epochs 10 \
+    python examples/paper_tables.py drive.zarr -o runs/paper --epochs 50
+    python examples/paper_tables.py sim.zarr -o /tmp/paper --preset tiny --epochs 10 \
         --lr 1e-3 --augment mirror --device cpu --markdown   # docs/RESULTS.md
 
 The dataset needs labels at 0.5, 0.4 and 0.35 m (``rdbev labels DATASET --res 0.4`` ...).
@@ -9,7 +9,7 @@ Seven runs, each trained, predicted on the val split and evaluated with
 :func:`rdbev_data.eval.evaluate`; the A+B / full RD / 0.5 m run is shared by the three
 tables.  A finished run in OUT/runs is reused and an interrupted one resumed, so rerunning
 the script only does what is missing (a run started with other settings is an error:
-choose another --out).  Prints the tables
+choose another --output).  Prints the tables
 (Chirp configuration | AP | IoU; Variant | AP | IoU | UHR; Resolution | AP | IoU), with
 ``--markdown`` as Markdown beside the paper's numbers, and writes OUT/tables.json with
 every evaluation.  ``--lift`` picks the network (polar by default, learned = the paper's
@@ -25,7 +25,16 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from rdbev_cli._common import rename_options
+
 from rdbev_data.errors import RdbevError
+
+# The old spelling still works, with the CLI's one-line deprecation warning on stderr.
+RENAMED = {"--out": "--output"}
+
+# Options passed on to train() as given (named as train() names them).
+MODEL_OPTIONS = ("preset", "lift", "input_norm")
+TRAIN_OPTIONS = ("augment", "epochs", "batch_size", "lr", "seed", "device", "workers")
 
 # run name -> (chirps, rd_ablation, res_m)
 RUNS: dict[str, tuple[str, str, float]] = {
@@ -77,7 +86,7 @@ def run_all(args: argparse.Namespace, names: Sequence[str]) -> dict[str, Any]:
     from rdbev_data.eval import evaluate
     from rdbev_data.model import predict, train
 
-    out = Path(args.out)
+    out = Path(args.output)
     results = {}
     for name in names:
         chirps, rd_ablation, res_m = RUNS[name]
@@ -85,25 +94,16 @@ def run_all(args: argparse.Namespace, names: Sequence[str]) -> dict[str, Any]:
         resume = (run_dir / "checkpoint.pt").exists()
         print(f"== {name}: chirps {chirps}, RD {rd_ablation}, {res_m} m", file=sys.stderr)
         # resume=True finishes an interrupted run and is a no-op for a finished one; it
-        # refuses a run started with other settings (then choose another --out)
+        # refuses a run started with other settings (then choose another --output)
         train(
             args.dataset,
             run_dir,
             res_m=res_m,
-            preset=args.preset,
-            lift=args.lift,
             chirps=chirps,
             rd_ablation=rd_ablation,
-            input_norm=args.input_norm,
-            augment=args.augment,
-            epochs=args.epochs,
-            batch_size=args.batch_size,
-            lr=args.lr,
-            seed=args.seed,
-            device=args.device,
-            workers=args.workers,
             resume=resume,
             progress=not args.quiet,
+            **{name: getattr(args, name) for name in MODEL_OPTIONS + TRAIN_OPTIONS},
         )
         preds = predict(
             run_dir,
@@ -166,7 +166,9 @@ def markdown_tables(results: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("dataset", help="dataset with labels at 0.5, 0.4 and 0.35 m")
-    parser.add_argument("--out", required=True, help="folder for runs, predictions, tables.json")
+    parser.add_argument(
+        "-o", "--output", metavar="OUT", required=True, help="runs, predictions and tables.json"
+    )
     parser.add_argument("--preset", default="default", choices=["default", "tiny"])
     parser.add_argument("--epochs", type=int, default=50)
     parser.add_argument("--batch-size", type=int, default=4)
@@ -188,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=0)
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.add_argument("--markdown", action="store_true", help="Markdown beside the paper")
-    args = parser.parse_args(argv)
+    args = parser.parse_args(rename_options(sys.argv[1:] if argv is None else argv, RENAMED))
     try:
         results = run_all(args, list(RUNS))
     except RdbevError as exc:
@@ -196,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     text = markdown_tables(results) if args.markdown else format_tables(results)
     print(text)
-    out = Path(args.out)
+    out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     summary = {
         "settings": {k: v for k, v in vars(args).items() if k not in ("quiet", "markdown")},

@@ -1,6 +1,6 @@
 """The model against the baselines on several simulations, each run exactly as the demo.
 
-    python examples/sim_table.py --out /tmp/sims demo=6x8s@0 a=4x8s@0 b=4x8s@1 c=4x8s@2 d=12x3s@0
+    python examples/sim_table.py -o /tmp/sims demo=6x8s@0 a=4x8s@0 b=4x8s@1 c=4x8s@2 d=12x3s@0
 
 Each ``NAME=SEQUENCESxSECONDSs@SEED`` is one ``rdbev demo`` (simulate, ingest, labels at
 0.5 m, the four baselines, the tiny model with the demo's settings, predict, evaluate)
@@ -12,7 +12,7 @@ evaluation to ``OUT/sim_table.json``.  ``--epochs``, ``--preset``, ``--lift`` an
 simulation's logs, dataset and baseline predictions from an earlier run's ``DIR/NAME``
 instead of simulating again (to train another model on the same data):
 
-    python examples/sim_table.py --out /tmp/sims-learned --lift learned --input-norm log \
+    python examples/sim_table.py -o /tmp/sims-learned --lift learned --input-norm log \
         --data-from /tmp/sims demo=6x8s@0 a=4x8s@0
 """
 
@@ -26,8 +26,13 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from rdbev_cli._common import rename_options
+
 from rdbev_data.demo import BASELINES, DemoOptions, run_demo
 from rdbev_data.errors import RdbevError
+
+# The old spelling still works, with the CLI's one-line deprecation warning on stderr.
+RENAMED = {"--out": "--output"}
 
 _SPEC = re.compile(r"^(?P<name>[\w.-]+)=(?P<n>\d+)x(?P<s>[\d.]+)s@(?P<seed>\d+)$")
 
@@ -131,7 +136,9 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("specs", nargs="+", metavar="NAME=NxSs@SEED")
-    parser.add_argument("--out", required=True, help="folder: one demo folder per simulation")
+    parser.add_argument(
+        "-o", "--output", metavar="OUT", required=True, help="one demo folder per simulation"
+    )
     parser.add_argument("--epochs", type=int, default=DemoOptions.epochs)
     parser.add_argument("--preset", default=DemoOptions.preset, choices=["tiny", "default"])
     parser.add_argument("--lift", default=DemoOptions.lift, choices=["polar", "learned"])
@@ -139,10 +146,10 @@ def main(argv: list[str] | None = None) -> int:
         "--input-norm", choices=["rms", "frame", "log"], help="default: the lift's own"
     )
     parser.add_argument("--data-from", type=Path, help="reuse logs and datasets of DIR/NAME")
-    args = parser.parse_args(argv)
+    args = parser.parse_args(rename_options(sys.argv[1:] if argv is None else argv, RENAMED))
     for spec in args.specs:
         parse_spec(spec)
-    out = Path(args.out)
+    out = Path(args.output)
     try:
         options = DemoOptions(
             epochs=args.epochs, preset=args.preset, lift=args.lift, input_norm=args.input_norm

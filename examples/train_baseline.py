@@ -1,7 +1,7 @@
 """Train the reference RD-to-BEV model through the Python API, predict and evaluate.
 
-    python examples/train_baseline.py drive.zarr --res 0.5 --epochs 50 --out runs/baseline
-    python examples/train_baseline.py drive.zarr --preset tiny --epochs 3 --device cpu --out /tmp/run
+    python examples/train_baseline.py drive.zarr --res 0.5 --epochs 50 -o runs/baseline
+    python examples/train_baseline.py drive.zarr --preset tiny --epochs 3 --device cpu -o /tmp/run
 
 The same as ``rdbev train`` + ``rdbev predict`` + ``rdbev eval``: the dataset needs
 labels at ``--res`` (``rdbev labels DATASET --res 0.5``).  Writes OUT/checkpoint.pt,
@@ -14,7 +14,12 @@ import argparse
 import sys
 from pathlib import Path
 
+from rdbev_cli._common import rename_options
+
 from rdbev_data.errors import RdbevError
+
+# The old spelling still works, with the CLI's one-line deprecation warning on stderr.
+RENAMED = {"--out": "--output"}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -22,11 +27,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("dataset", help="dataset location (with labels at --res)")
     parser.add_argument("--res", type=float, default=0.5, help="label resolution in m (0.5)")
     parser.add_argument("--epochs", type=int, default=50, help="epochs (50, as in the paper)")
-    parser.add_argument("--out", required=True, help="run folder")
+    parser.add_argument("-o", "--output", metavar="OUT", required=True, help="run folder")
     parser.add_argument("--preset", default="default", choices=["default", "tiny"])
     parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     parser.add_argument("--workers", type=int, default=0)
-    args = parser.parse_args(argv)
+    args = parser.parse_args(rename_options(sys.argv[1:] if argv is None else argv, RENAMED))
 
     from rdbev_data.eval import evaluate, format_report
     from rdbev_data.model import predict, train
@@ -34,19 +39,19 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = train(
             args.dataset,
-            args.out,
+            args.output,
             res_m=args.res,
             preset=args.preset,
             epochs=args.epochs,
             device=args.device,
             workers=args.workers,
-            resume=(Path(args.out) / "checkpoint.pt").exists(),
+            resume=(Path(args.output) / "checkpoint.pt").exists(),
         )
         preds = predict(
-            args.out,
+            args.output,
             args.dataset,
             "val",
-            out=Path(args.out) / "preds.zarr",
+            out=Path(args.output) / "preds.zarr",
             device=args.device,
             overwrite=True,
         )
