@@ -16,17 +16,20 @@ are identical.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 __all__ = [
+    "PatchLayout",
     "ResponseTable",
     "accumulate_patches",
     "floor_fraction",
-    "quantize_cube",
     "hann_response",
     "patch_half_widths",
+    "patch_layout",
+    "quantize_cube",
 ]
 
 
@@ -146,6 +149,44 @@ def floor_fraction(x: np.ndarray, oversample: int) -> tuple[np.ndarray, np.ndarr
     nearest 1/oversample."""
     scaled = np.rint(np.asarray(x, np.float64) * oversample).astype(np.int64)
     return scaled // oversample, scaled % oversample
+
+
+class PatchLayout(NamedTuple):
+    """Where each scatterer's patch lies in the (R, D) plane: the arguments of
+    :func:`accumulate_patches` between the weights and the tables, int64 (S,) each, in
+    its order (``accumulate_patches(re, im, w_re, w_im, *layout, ...)``)."""
+
+    r_floor: np.ndarray
+    r_frac: np.ndarray
+    r_lo: np.ndarray
+    r_hi: np.ndarray
+    d_floor: np.ndarray
+    d_frac: np.ndarray
+    d_lo: np.ndarray
+    d_n: np.ndarray
+
+
+def patch_layout(
+    range_bin: np.ndarray,
+    doppler_bin: np.ndarray,
+    half_range: np.ndarray,
+    half_doppler: np.ndarray,
+    shape: tuple[int, int],
+    oversample: int,
+) -> PatchLayout:
+    """The :class:`PatchLayout` of scatterers at fractional bins ``range_bin`` and
+    ``doppler_bin`` (S,) with patch half-widths ``half_range``, ``half_doppler`` (S,) on
+    an (R, D) ``shape``: range bins clipped to the cube, Doppler bins wrapped (a patch
+    of 2 K + 2 bins, or all D bins when it would be wider)."""
+    n_range, n_doppler = shape
+    r_floor, r_frac = floor_fraction(range_bin, oversample)
+    d_floor, d_frac = floor_fraction(doppler_bin, oversample)
+    d_floor %= n_doppler
+    r_lo = np.maximum(r_floor - half_range, 0)
+    r_hi = np.minimum(r_floor + half_range + 2, n_range)
+    d_n = np.minimum(2 * half_doppler + 2, n_doppler)
+    d_lo = np.where(2 * half_doppler + 2 > n_doppler, -(n_doppler // 2), -half_doppler)
+    return PatchLayout(r_floor, r_frac, r_lo, r_hi, d_floor, d_frac, d_lo, d_n)
 
 
 @numba.njit(cache=True, nogil=True)

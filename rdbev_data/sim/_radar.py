@@ -35,8 +35,8 @@ from ._geometry import Pose, rotation_rpy
 from ._kernels import (
     ResponseTable,
     accumulate_patches,
-    floor_fraction,
     patch_half_widths,
+    patch_layout,
     quantize_cube,
 )
 
@@ -262,40 +262,20 @@ class RadarModel:
         w = self.weights(scat).reshape(n_ch, -1)
         peak = np.abs(w).max(0) if len(scat) else np.zeros(0)
         tol = opts.sidelobe_tolerance * max(opts.noise_rms_counts, 1e-3)
-        r_floor, r_frac = floor_fraction(scat.range_m / cfg.range_gate_m, opts.oversample)
-        d_floor, d_frac = floor_fraction(
-            -scat.radial_velocity_mps / cfg.doppler_bin_mps, opts.oversample
+        rt, dt = self.range_table, self.doppler_table
+        layout = patch_layout(
+            scat.range_m / cfg.range_gate_m,
+            -scat.radial_velocity_mps / cfg.doppler_bin_mps,
+            patch_half_widths(peak, rt, tol, cfg.n_range),
+            patch_half_widths(peak, dt, tol, cfg.n_doppler // 2),
+            (cfg.n_range, cfg.n_doppler),
+            opts.oversample,
         )
-        d_floor %= cfg.n_doppler
-        k_r = patch_half_widths(peak, self.range_table, tol, cfg.n_range)
-        k_d = patch_half_widths(peak, self.doppler_table, tol, cfg.n_doppler // 2)
-        r_lo = np.maximum(r_floor - k_r, 0)
-        r_hi = np.minimum(r_floor + k_r + 2, cfg.n_range)
-        d_n = np.minimum(2 * k_d + 2, cfg.n_doppler)
-        d_lo = np.where(2 * k_d + 2 > cfg.n_doppler, -(cfg.n_doppler // 2), -k_d)
         re = np.zeros((n_ch, cfg.n_range, cfg.n_doppler), np.float32)
         im = np.zeros_like(re)
-        rt, dt = self.range_table, self.doppler_table
-        accumulate_patches(
-            re,
-            im,
-            w.real.astype(np.float32),
-            w.imag.astype(np.float32),
-            r_floor,
-            r_frac,
-            r_lo,
-            r_hi,
-            d_floor,
-            d_frac,
-            d_lo,
-            d_n,
-            rt.re,
-            rt.im,
-            rt.half,
-            dt.re,
-            dt.im,
-            dt.half,
-        )
+        w_re, w_im = w.real.astype(np.float32), w.imag.astype(np.float32)
+        tables = (rt.re, rt.im, rt.half, dt.re, dt.im, dt.half)
+        accumulate_patches(re, im, w_re, w_im, *layout, *tables)
         if opts.noise_rms_counts > 0:
             noise_re, noise_im = gaussian_pair(rng, re.shape)
         else:

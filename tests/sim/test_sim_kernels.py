@@ -13,6 +13,7 @@ from rdbev_data.sim._kernels import (
     floor_fraction,
     hann_response,
     patch_half_widths,
+    patch_layout,
     quantize_cube,
 )
 
@@ -53,39 +54,19 @@ def test_floor_fraction_rounds_to_the_sub_bin() -> None:
 
 
 def _patch_inputs(rng: np.random.Generator, n_ch: int, n_r: int, n_d: int, n_s: int):
+    """Random weights and patches (some clipped at the cube's range edges, some covering
+    every Doppler bin): the arguments of accumulate_patches after the cube planes."""
     table_r = ResponseTable.build(2 * n_r, n_r + 8, 4)
     table_d = ResponseTable.build(n_d, n_d // 2 + 1, 4)
     x = rng.uniform(-1.0, n_r + 1.0, n_s)
     y = rng.uniform(0.0, n_d, n_s)
-    r_floor, r_frac = floor_fraction(x, 4)
-    d_floor, d_frac = floor_fraction(y, 4)
-    d_floor %= n_d
     k_r = rng.integers(0, n_r, n_s)
     k_d = rng.integers(0, n_d // 2 + 1, n_s)
-    r_lo = np.maximum(r_floor - k_r, 0)
-    r_hi = np.minimum(r_floor + k_r + 2, n_r)
-    d_n = np.minimum(2 * k_d + 2, n_d)
-    d_lo = np.where(2 * k_d + 2 > n_d, -(n_d // 2), -k_d)
+    layout = patch_layout(x, y, k_r, k_d, (n_r, n_d), 4)
     w_re = rng.normal(0, 100, (n_ch, n_s)).astype(np.float32)
     w_im = rng.normal(0, 100, (n_ch, n_s)).astype(np.float32)
-    return (
-        w_re,
-        w_im,
-        r_floor,
-        r_frac,
-        r_lo,
-        r_hi,
-        d_floor,
-        d_frac,
-        d_lo,
-        d_n,
-        table_r.re,
-        table_r.im,
-        table_r.half,
-        table_d.re,
-        table_d.im,
-        table_d.half,
-    )
+    tables = (table_r.re, table_r.im, table_r.half, table_d.re, table_d.im, table_d.half)
+    return (w_re, w_im, *layout, *tables)
 
 
 @settings(max_examples=25, deadline=None)
