@@ -20,10 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rdbev_data.lidar import encode_pointcloud2
 from rdbev_data.radar import encode_frame_datagrams
 from rdbev_data.sim import SequenceSim, simulate
-from rdbev_data.sim._writer import datagram_times_ns
+from rdbev_data.sim._writer import datagram_times_ns, encode_scan
 from rdbev_data.sources import LogWriter, encode_packet_cdr
 
 
@@ -97,16 +96,7 @@ def main() -> None:
                 writer.write("/radar/packets", t, encode_packet_cdr(dg, t, 55556, 55555))
 
         def write_lidar(_: int) -> None:
-            cdr = encode_pointcloud2(
-                scan.x,
-                scan.y,
-                scan.z,
-                scan.intensity,
-                scan.ring,
-                scan.time_s,
-                stamp_ns=scan.stamp_ns,
-            )
-            writer.write("/lidar/points", scan.time_ns, cdr)
+            writer.write("/lidar/points", scan.time_ns, encode_scan(scan))
 
         t_dgram = _clock(lambda i: encode_frame_datagrams(frame), range(5))
         t_wradar = _clock(write_radar, range(5))

@@ -41,6 +41,7 @@ from ..lidar import encode_pointcloud2
 from ..parallel import make_executor
 from ..radar import FaultSpec, encode_frame_datagrams, inject_faults
 from ..sources import LogWriter, encode_packet_cdr
+from ._lidar import LidarScan
 from ._objects import SurfaceClass
 from ._rigerror import true_radar
 from ._sequence import LidarEvent, RadarEvent, SequenceSim, SimOptions, frame_count
@@ -112,17 +113,10 @@ class SimReport:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "out_dir": self.out_dir,
-            "format": self.format,
-            "seed": self.seed,
-            "seconds": self.seconds,
-            "rig_path": self.rig_path,
-            "fault_spec": self.fault_spec,
-            "rig_errors": self.rig_errors,
-            "totals": self.totals(),
-            "sequences": [s.to_dict() for s in self.sequences],
-        }
+        """The fields in order, with ``totals`` before the ``sequences`` they sum."""
+        out = asdict(self)
+        sequences = out.pop("sequences")
+        return {**out, "totals": self.totals(), "sequences": sequences}
 
 
 def _noop(event: str, info: dict[str, Any]) -> None:
@@ -242,6 +236,12 @@ def datagram_times_ns(start_ns: int, datagrams: list[bytes], link_bits_per_s: fl
     return start_ns + np.rint(offsets).astype(np.int64)
 
 
+def encode_scan(scan: LidarScan) -> bytes:
+    """CDR of one simulated scan: the ``sensor_msgs/msg/PointCloud2`` the logs hold."""
+    columns = (scan.x, scan.y, scan.z, scan.intensity, scan.ring, scan.time_s)
+    return encode_pointcloud2(*columns, stamp_ns=scan.stamp_ns, frame_id="lidar")
+
+
 def _simulate_one(
     sim: SequenceSim,
     out: Path,
@@ -287,17 +287,7 @@ def _simulate_one(
                 notify("radar", {"seq_id": sim.seq_id, "frame": frame.frame_counter})
             elif isinstance(event, LidarEvent) and event.truth is not None:
                 scan = event.scan
-                cdr = encode_pointcloud2(
-                    scan.x,
-                    scan.y,
-                    scan.z,
-                    scan.intensity,
-                    scan.ring,
-                    scan.time_s,
-                    stamp_ns=scan.stamp_ns,
-                    frame_id="lidar",
-                )
-                log.write_lidar(scan.time_ns, cdr)
+                log.write_lidar(scan.time_ns, encode_scan(scan))
                 truth.add(event.truth, scan.time_ns, scan.stamp_ns)
                 n_points += len(scan)
                 notify("lidar", {"seq_id": sim.seq_id, "scan": scan.index})
@@ -411,31 +401,20 @@ def simulate(
     n_radar = frame_count(seconds, rig.radar.frame_rate_hz)
     n_lidar = frame_count(seconds, rig.lidar.frame_rate_hz)
     tasks = [(i, seconds, seed, rig, opts, out, fmt, faults, overwrite) for i in range(sequences)]
+
+    def announce(index: int) -> None:
+        frames = {"radar_frames": n_radar, "lidar_scans": n_lidar}
+        notify("sequence", {"seq_id": f"seq_{index:04d}", "index": index, **frames})
+
     if workers == 1:
         for task in tasks:
-            notify(
-                "sequence",
-                {
-                    "seq_id": f"seq_{task[0]:04d}",
-                    "index": task[0],
-                    "radar_frames": n_radar,
-                    "lidar_scans": n_lidar,
-                },
-            )
+            announce(task[0])
             seq_report = _sequence_task(*task, progress=notify)
             report.sequences.append(seq_report)
             notify("sequence_done", {"report": seq_report})
     else:
         for task in tasks:  # frames are counted when a whole sequence is back
-            notify(
-                "sequence",
-                {
-                    "seq_id": f"seq_{task[0]:04d}",
-                    "index": task[0],
-                    "radar_frames": n_radar,
-                    "lidar_scans": n_lidar,
-                },
-            )
+            announce(task[0])
         executor = make_executor(min(workers, sequences))
         try:
             for seq_report in executor.map(_sequence_task, tasks):
