@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 from ..config import RadarConfig
 from ..errors import SimError
+from ._keyvalues import parse_key_values
 
 __all__ = ["MOUNT_ERROR_KEYS", "MountError", "parse_mount_error", "true_radar"]
 
@@ -56,25 +57,11 @@ class MountError:
 def parse_mount_error(text: str) -> MountError:
     """``"yaw_deg=2,y_m=0.3"`` -> :class:`MountError` (keys: yaw_deg, x_m, y_m; the
     ones left out are 0)."""
-    values: dict[str, float] = {}
-    for item in (part.strip() for part in text.split(",")):
-        if not item:
-            continue
-        key, sep, raw = item.partition("=")
-        key = key.strip().lower()
-        if not sep or key not in MOUNT_ERROR_KEYS:
-            raise SimError(
-                f"mount error {item!r} is not KEY=VALUE with KEY one of "
-                f"{', '.join(MOUNT_ERROR_KEYS)}; e.g. yaw_deg=2,y_m=0.3"
-            )
-        if key in values:
-            raise SimError(f"mount error {key!r} given twice in {text!r}")
-        try:
-            values[key] = float(raw)
-        except ValueError:
-            raise SimError(f"mount error {key}={raw.strip()!r} is not a number") from None
+    example = "yaw_deg=2,y_m=0.3"
+    keys = {key: key for key in MOUNT_ERROR_KEYS}
+    values = parse_key_values(text, "mount error", keys, example)
     if not values:
-        raise SimError(f"no mount error in {text!r}; give e.g. yaw_deg=2,y_m=0.3")
+        raise SimError(f"no mount error in {text!r}; give e.g. {example}")
     return MountError(**values)
 
 

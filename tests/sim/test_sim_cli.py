@@ -1,18 +1,21 @@
-"""``rdbev simulate`` and the --faults text."""
+"""``rdbev simulate`` and the --faults and --mount-error texts."""
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
 from rdbev_cli.main import cli
 
-from rdbev_data.config import RadarConfig, RigConfig, rig_to_toml
+from rdbev_data.config import rig_to_toml
 from rdbev_data.errors import SimError
 from rdbev_data.radar import FaultSpec
-from rdbev_data.sim import parse_fault_spec
+from rdbev_data.sim import parse_fault_spec, parse_mount_error
+
+from .small import SMALL_RIG
 
 
 def test_parse_fault_spec() -> None:
@@ -23,26 +26,34 @@ def test_parse_fault_spec() -> None:
     assert parse_fault_spec("truncate=0.1,") == FaultSpec(truncate=0.1)
 
 
+# Each branch of the parser both share (no "=", unknown key, a field twice, by an alias or
+# by name, no number, nothing given), then each one's own checks of the values.
 @pytest.mark.parametrize(
-    ("text", "match"),
+    ("parse", "text", "match"),
     [
-        ("drop", "not KEY=VALUE"),
-        ("lose=0.1", "not KEY=VALUE"),
-        ("drop=abc", "is not a number"),
-        ("drop=0.1,drop=0.2", "given twice"),
-        ("dup=0.1,duplicate=0.2", "given twice"),
-        (",", "no faults"),
-        ("drop=2", "probability"),
+        (parse_fault_spec, "drop", "not KEY=VALUE"),
+        (parse_fault_spec, "drop=abc", "is not a number"),
+        (parse_fault_spec, "dup=0.1,duplicate=0.2", "given twice"),
+        (parse_fault_spec, ",", "no faults"),
+        (parse_fault_spec, "drop=2", "probability"),
+        (parse_mount_error, "yaw=1", "not KEY=VALUE"),
+        (parse_mount_error, "x_m=a", "not a number"),
+        (parse_mount_error, "x_m=1,x_m=2", "given twice"),
+        (parse_mount_error, ",", "no mount error"),
+        (parse_mount_error, "y_m=9", "out of range"),
+        (parse_mount_error, "y_m=nan", "finite"),
     ],
 )
-def test_parse_fault_spec_errors(text: str, match: str) -> None:
+def test_fault_and_mount_error_texts_are_checked(
+    parse: Callable[[str], object], text: str, match: str
+) -> None:
     with pytest.raises(SimError, match=match):
-        parse_fault_spec(text)
+        parse(text)
 
 
 def _small_rig(tmp_path: Path) -> Path:
     path = tmp_path / "small.toml"
-    path.write_text(rig_to_toml(RigConfig(radar=RadarConfig(n_range=48, n_doppler=32))))
+    path.write_text(rig_to_toml(SMALL_RIG))
     return path
 
 

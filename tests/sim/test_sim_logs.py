@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rdbev_data.config import RadarConfig, RigConfig, load_rig
+from rdbev_data.config import RigConfig, load_rig
 from rdbev_data.errors import SimError
 from rdbev_data.lidar import decode_pointcloud2
 from rdbev_data.radar import CubeAssembler, FaultSpec
@@ -17,7 +17,6 @@ from rdbev_data.records import StreamKind
 from rdbev_data.sim import (
     FORMATS,
     LidarEvent,
-    LidarSimOptions,
     RadarEvent,
     SequenceSim,
     SimOptions,
@@ -27,9 +26,8 @@ from rdbev_data.sim import (
 from rdbev_data.sim._writer import datagram_times_ns
 from rdbev_data.sources import open_recording
 
-# A small radar keeps the tests fast: 2 x 8 x 48 x 32 cubes, 20 datagrams per frame.
-SMALL_RIG = RigConfig(radar=RadarConfig(n_range=48, n_doppler=32))
-LIGHT = SimOptions(lidar=LidarSimOptions(azimuth_decimation=12))
+from .small import LIGHT, SMALL_RIG
+
 SECONDS = 0.3
 
 

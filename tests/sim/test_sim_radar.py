@@ -31,10 +31,9 @@ def _one(
     v_mps: float = 2.0,
     rcs: float = 10.0,
     seed: int = 0,
-    el_deg: float = 0.0,
 ) -> np.ndarray:
-    a, e = math.radians(az_deg), math.radians(el_deg)
-    pos = range_m * np.array([[math.cos(a) * math.cos(e), math.sin(a) * math.cos(e), math.sin(e)]])
+    a = math.radians(az_deg)
+    pos = range_m * np.array([[math.cos(a), math.sin(a), 0.0]])
     scat = model.point_scatterers(pos, np.array([rcs]), np.array([v_mps]))
     cube, stats = model.synthesize(scat, np.random.default_rng(seed), leakage=False)
     assert stats.clipped_values == 0

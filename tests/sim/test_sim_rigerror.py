@@ -8,15 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from rdbev_data.config import RadarConfig, RigConfig
-from rdbev_data.errors import SimError
+from rdbev_data.config import RadarConfig
 from rdbev_data.sim import (
-    LidarSimOptions,
     MountError,
     RadarSimOptions,
     SceneOptions,
     SequenceSim,
-    SimOptions,
     SpeedProfile,
     make_scene,
     parse_mount_error,
@@ -24,8 +21,7 @@ from rdbev_data.sim import (
     urban_profile,
 )
 
-SMALL_RIG = RigConfig(radar=RadarConfig(n_range=48, n_doppler=32))
-LIGHT = SimOptions(lidar=LidarSimOptions(azimuth_decimation=12))
+from .small import LIGHT, SMALL_RIG
 
 
 def test_speed_profile_distance_integrates_its_speed() -> None:
@@ -89,17 +85,7 @@ def test_default_scenes_drive_in_town_and_constant_ones_as_before() -> None:
 
 def test_parse_mount_error() -> None:
     assert parse_mount_error("yaw_deg=2, y_m=0.3") == MountError(2.0, 0.0, 0.3)
-    assert parse_mount_error("x_m=-0.5,") == MountError(x_m=-0.5)
-    for text, match in (
-        ("yaw=1", "not KEY=VALUE"),
-        ("x_m=a", "not a number"),
-        ("x_m=1,x_m=2", "given twice"),
-        (",", "no mount error"),
-        ("y_m=9", "out of range"),
-        ("y_m=nan", "finite"),
-    ):
-        with pytest.raises(SimError, match=match):
-            parse_mount_error(text)
+    assert parse_mount_error("x_m=-0.5,") == MountError(x_m=-0.5)  # errors: test_sim_cli.py
 
 
 def test_true_radar_moves_turns_and_mirrors() -> None:
