@@ -63,20 +63,6 @@ from numba import njit
 
 from ..errors import ConfigError
 
-__all__ = [
-    "MIN_RANGE_M",
-    "STATE_FREE",
-    "STATE_OCCUPIED",
-    "STATE_OUTSIDE",
-    "STATE_UNKNOWN",
-    "BinTable",
-    "bin_table",
-    "compose_states",
-    "march_rays",
-    "ray_ends",
-    "scan_points",
-]
-
 MIN_RANGE_M = 1e-3
 _MIN_RANGE2_M2 = 1e-6
 _PI = math.pi
@@ -292,6 +278,40 @@ def ray_ends(bin_key: np.ndarray, bin_cell: np.ndarray) -> tuple[np.ndarray, np.
     return end_r2, end_cell
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _clip_axis(d: float, lo: float, hi: float, t_in: float, t_out: float) -> tuple[float, float]:
+    """The ray's span ``t_in..t_out`` clipped to ``lo <= x < hi`` along one axis (direction
+    component ``d``); an empty span (``t_in >= t_out``) when the ray runs beside the box."""
+    if d > 0.0:
+        return max(t_in, lo / d), min(t_out, hi / d)
+    if d < 0.0:
+        return max(t_in, hi / d), min(t_out, lo / d)
+    if lo <= 0.0 < hi:
+        return t_in, t_out
+    return t_in, -np.inf
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _first_boundary(d: float, cell: int, lo: float, res: float) -> tuple[int, int, float]:
+    """Along one axis from ``cell``: the step (+1, -1, 0), the index of the first cell
+    boundary crossed and its ``t`` (inf when the ray runs parallel to the axis)."""
+    if d > 0.0:
+        return 1, cell + 1, (lo + (cell + 1) * res) / d
+    if d < 0.0:
+        return -1, cell, (lo + cell * res) / d
+    return 0, 0, np.inf
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _cross(
+    cell: int, step: int, bound: int, d: float, lo: float, res: float
+) -> tuple[int, int, float]:
+    """Across the next boundary along one axis: the cell entered, the index of the
+    boundary after it and that boundary's ``t``."""
+    bound += step
+    return cell + step, bound, (lo + bound * res) / d
+
+
 @njit(cache=True, error_model="numpy")
 def march_rays(
     end_r2: np.ndarray,
@@ -318,68 +338,28 @@ def march_rays(
         t_end = math.sqrt(r2)
         dx = ccos[k]
         dy = csin[k]
-        t_in = 0.0
-        t_out = t_end
-        if dx > 0.0:
-            t_in = max(t_in, x_min / dx)
-            t_out = min(t_out, x_max / dx)
-        elif dx < 0.0:
-            t_in = max(t_in, x_max / dx)
-            t_out = min(t_out, x_min / dx)
-        elif not (x_min <= 0.0 < x_max):
-            continue
-        if dy > 0.0:
-            t_in = max(t_in, y_min / dy)
-            t_out = min(t_out, y_max / dy)
-        elif dy < 0.0:
-            t_in = max(t_in, y_max / dy)
-            t_out = min(t_out, y_min / dy)
-        elif not (y_min <= 0.0 < y_max):
-            continue
+        t_in, t_out = _clip_axis(dx, x_min, x_max, 0.0, t_end)
+        t_in, t_out = _clip_axis(dy, y_min, y_max, t_in, t_out)
         if t_in >= t_out:
             continue
         i = int(min(max(np.floor((t_in * dx - x_min) / res), 0.0), height - 1.0))
         j = int(min(max(np.floor((t_in * dy - y_min) / res), 0.0), width - 1.0))
-        step_i = 0
-        bound_i = 0
-        t_next_i = np.inf
-        if dx > 0.0:
-            step_i = 1
-            bound_i = i + 1
-            t_next_i = (x_min + bound_i * res) / dx
-        elif dx < 0.0:
-            step_i = -1
-            bound_i = i
-            t_next_i = (x_min + bound_i * res) / dx
-        step_j = 0
-        bound_j = 0
-        t_next_j = np.inf
-        if dy > 0.0:
-            step_j = 1
-            bound_j = j + 1
-            t_next_j = (y_min + bound_j * res) / dy
-        elif dy < 0.0:
-            step_j = -1
-            bound_j = j
-            t_next_j = (y_min + bound_j * res) / dy
+        step_i, bound_i, t_next_i = _first_boundary(dx, i, x_min, res)
+        step_j, bound_j, t_next_j = _first_boundary(dy, j, y_min, res)
         while True:
             observed[i * width + j] = 1
             if t_next_i < t_next_j:
                 if t_next_i > t_end:
                     break
-                i += step_i
+                i, bound_i, t_next_i = _cross(i, step_i, bound_i, dx, x_min, res)
                 if i < 0 or i >= height:
                     break
-                bound_i += step_i
-                t_next_i = (x_min + bound_i * res) / dx
             else:
                 if t_next_j > t_end:
                     break
-                j += step_j
+                j, bound_j, t_next_j = _cross(j, step_j, bound_j, dy, y_min, res)
                 if j < 0 or j >= width:
                     break
-                bound_j += step_j
-                t_next_j = (y_min + bound_j * res) / dy
     return observed.reshape((height, width))
 
 
