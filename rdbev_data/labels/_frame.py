@@ -48,6 +48,11 @@ class LabelCounters:
     def to_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
 
+    def add(self, other: LabelCounters) -> None:
+        """Add the totals of ``other`` to these."""
+        for name, value in other.to_dict().items():
+            setattr(self, name, getattr(self, name) + value)
+
 
 @dataclass
 class FrameLabeler:
@@ -90,34 +95,10 @@ class FrameLabeler:
         """:meth:`label` with the intermediate masks and counts."""
         points = _check_points(points)
         ground = ground_model(points, self.config)
-        grid, table = self.grid, self.table
-        height, width = grid.shape
-        occupied, bin_key, bin_cell, counts = scan_points(
-            points,
-            ground.plane,
-            ground.threshold_m,
-            table.boundary_cos,
-            table.boundary_sin,
-            self.arc[0],
-            self.arc[1],
-            grid.x_min_m,
-            grid.y_min_m,
-            grid.res_m,
-            height,
-            width,
+        occupied, bin_key, bin_cell, counts = scan_frame(
+            points, ground, self.table, self.grid, self.arc
         )
-        end_r2, end_cell = ray_ends(bin_key, bin_cell)
-        observed = march_rays(
-            end_r2,
-            end_cell,
-            table.centre_cos,
-            table.centre_sin,
-            grid.x_min_m,
-            grid.y_min_m,
-            grid.res_m,
-            height,
-            width,
-        )
+        observed = observed_cells(bin_key, bin_cell, self.table, self.grid)
         states = compose_states(
             occupied, observed, self.hfov, self.config.occluded_occupied_observed
         )
@@ -128,6 +109,38 @@ class FrameLabeler:
         c.ignored_points += int(counts[2])
         c.plane_fallbacks += ground.method == "height-fallback"
         return FrameLabels(states, occupied, observed, ground, counts)
+
+
+def scan_frame(
+    points: np.ndarray,
+    ground: GroundModel,
+    table: BinTable,
+    grid: GridSpec,
+    arc: tuple[int, int] = (-1, -1),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`scan_points` of one frame's ``points`` on ``grid``: ``occupied``,
+    ``bin_key``, ``bin_cell``, ``counts``; ``arc`` the (first, last) bin used, (-1, -1)
+    every bin."""
+    plane, threshold = ground.plane, ground.threshold_m
+    bcos, bsin = table.boundary_cos, table.boundary_sin
+    first, last = arc
+    x0, y0, res = grid.x_min_m, grid.y_min_m, grid.res_m
+    height, width = grid.shape
+    return scan_points(
+        points, plane, threshold, bcos, bsin, first, last, x0, y0, res, height, width
+    )
+
+
+def observed_cells(
+    bin_key: np.ndarray, bin_cell: np.ndarray, table: BinTable, grid: GridSpec
+) -> np.ndarray:
+    """Observed mask uint8 (H, W): each bin's ray (:func:`ray_ends` of :func:`scan_frame`'s
+    ``bin_key``, ``bin_cell``) marched through ``grid``."""
+    end_r2, end_cell = ray_ends(bin_key, bin_cell)
+    ccos, csin = table.centre_cos, table.centre_sin
+    x0, y0, res = grid.x_min_m, grid.y_min_m, grid.res_m
+    height, width = grid.shape
+    return march_rays(end_r2, end_cell, ccos, csin, x0, y0, res, height, width)
 
 
 @lru_cache(maxsize=16)

@@ -1,5 +1,5 @@
-"""Helpers of the label tests: run the kernels like the labeler does, random clouds,
-and the real VLS-128 scans."""
+"""Helpers of the label tests: run the kernels through the labeler, random clouds, and
+the real VLS-128 scans."""
 
 from __future__ import annotations
 
@@ -13,59 +13,25 @@ from support.datasets import Frame, write_dataset
 from support.real_data import VLS128_BAG, real_file
 
 from rdbev_data.config import GridSpec, LabelConfig, RadarConfig, RigConfig
-from rdbev_data.labels import (
-    bin_table,
-    compose_states,
-    ground_model,
-    march_rays,
-    ray_ends,
-    scan_points,
-)
+from rdbev_data.labels import FrameLabeler, bin_table, ground_model
+from rdbev_data.labels._frame import scan_frame
 
 
 def kernel_scan(
     points: np.ndarray, grid: GridSpec, config: LabelConfig, arc: tuple[int, int] = (-1, -1)
 ):
-    ground = ground_model(points, config)
-    table = bin_table(config.bin_deg)
-    height, width = grid.shape
-    return scan_points(
-        points,
-        ground.plane,
-        ground.threshold_m,
-        table.boundary_cos,
-        table.boundary_sin,
-        arc[0],
-        arc[1],
-        grid.x_min_m,
-        grid.y_min_m,
-        grid.res_m,
-        height,
-        width,
-    )
+    """:func:`scan_points` as the labeler calls it (``arc`` (-1, -1): every bin)."""
+    return scan_frame(points, ground_model(points, config), bin_table(config.bin_deg), grid, arc)
 
 
 def kernel_label(
     points: np.ndarray, grid: GridSpec, hfov: np.ndarray, config: LabelConfig
 ) -> dict[str, np.ndarray]:
-    """The kernels composed over every bin, like the reference's ref_label_frame."""
-    table = bin_table(config.bin_deg)
-    occupied, bin_key, bin_cell, counts = kernel_scan(points, grid, config)
-    end_r2, end_cell = ray_ends(bin_key, bin_cell)
-    height, width = grid.shape
-    observed = march_rays(
-        end_r2,
-        end_cell,
-        table.centre_cos,
-        table.centre_sin,
-        grid.x_min_m,
-        grid.y_min_m,
-        grid.res_m,
-        height,
-        width,
-    )
-    states = compose_states(occupied, observed, hfov, config.occluded_occupied_observed)
-    return {"states": states, "occupied": occupied, "observed": observed, "counts": counts}
+    """The labeler's kernels over every bin, like the reference's ref_label_frame."""
+    labeler = FrameLabeler(grid, RadarConfig(), config, hfov_mask=hfov, hfov_only=False)
+    labels = labeler.label_detail(points)
+    names = ("states", "occupied", "observed", "counts")
+    return {name: getattr(labels, name) for name in names}
 
 
 def random_cloud(rng: np.random.Generator, n: int, extent_m: float = 70.0) -> np.ndarray:
