@@ -32,7 +32,7 @@ import numpy as np
 from .. import __version__
 from ..config import GridSpec, LabelConfig, RadarConfig
 from ..errors import ConfigError, LabelError
-from ._frame import FrameLabeler
+from ._frame import FrameLabeler, LabelCounters
 from ._kernels import bin_table
 
 __all__ = ["LABEL_ALGORITHM", "LabelsReport", "SequenceLabelStats", "build_labels"]
@@ -45,21 +45,21 @@ ProgressFn = Callable[[str, int, int], None]
 """``progress(seq_id, frames_done, n_frames)``: after each frame (serial) or sequence."""
 
 _STATE_NAMES = ("outside", "unknown", "free", "occupied")
+# The labeler's counters a label record holds (``frames`` is the record's own).
+_POINT_COUNTS = ("points", "ground_points", "ignored_points", "plane_fallbacks")
 
 
 @dataclass
 class SequenceLabelStats:
     """Statistics of one sequence's labels.  ``cells`` sums each state over all frames;
-    fractions are of the HFOV cells (M_sup = free + occupied)."""
+    fractions are of the HFOV cells (M_sup = free + occupied); ``counters`` are the
+    labeler's point counts (its ``frames`` is not recorded: ``n_frames`` is)."""
 
     seq_id: str
     n_frames: int
     status: str = "labelled"
     cells: dict[str, int] = field(default_factory=lambda: dict.fromkeys(_STATE_NAMES, 0))
-    points: int = 0
-    ground_points: int = 0
-    ignored_points: int = 0
-    plane_fallbacks: int = 0
+    counters: LabelCounters = field(default_factory=LabelCounters)
     seconds: float = 0.0
 
     @property
@@ -86,10 +86,7 @@ class SequenceLabelStats:
             "pos_frac": _json_float(self.pos_frac),
             "observable_frac": _json_float(self.observable_frac),
             "unknown_frac": _json_float(self.unknown_frac),
-            "points": self.points,
-            "ground_points": self.ground_points,
-            "ignored_points": self.ignored_points,
-            "plane_fallbacks": self.plane_fallbacks,
+            **{name: getattr(self.counters, name) for name in _POINT_COUNTS},
         }
 
     def to_dict(self) -> dict[str, Any]:
@@ -108,10 +105,7 @@ class SequenceLabelStats:
             n_frames=int(stats.get("frames", 0)),
             status=status,
             cells={name: int(cells.get(name, 0)) for name in _STATE_NAMES},
-            points=int(stats.get("points", 0)),
-            ground_points=int(stats.get("ground_points", 0)),
-            ignored_points=int(stats.get("ignored_points", 0)),
-            plane_fallbacks=int(stats.get("plane_fallbacks", 0)),
+            counters=LabelCounters(**{name: int(stats.get(name, 0)) for name in _POINT_COUNTS}),
         )
 
 
@@ -133,10 +127,7 @@ class LabelsReport:
         for s in self.sequences:
             for name in _STATE_NAMES:
                 total.cells[name] += s.cells[name]
-            total.points += s.points
-            total.ground_points += s.ground_points
-            total.ignored_points += s.ignored_points
-            total.plane_fallbacks += s.plane_fallbacks
+            total.counters.add(s.counters)
             total.seconds += s.seconds
         return total
 
@@ -331,11 +322,7 @@ def _label_sequence(
 
     def finish() -> dict[str, Any]:
         stats.cells = dict(zip(_STATE_NAMES, (int(v) for v in totals), strict=True))
-        counters = labeler.counters
-        stats.points = counters.points
-        stats.ground_points = counters.ground_points
-        stats.ignored_points = counters.ignored_points
-        stats.plane_fallbacks = counters.plane_fallbacks
+        stats.counters = labeler.counters
         return {"stats": stats.record()}
 
     record = {**label_record(grid, config, radar), "toolkit_version": __version__}

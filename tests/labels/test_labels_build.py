@@ -259,7 +259,7 @@ def test_labels_of_a_simulated_drive_equal_the_reference(tmp_path: Path) -> None
     assert report.sequences[0].cells == dict(
         zip(("outside", "unknown", "free", "occupied"), cells.tolist(), strict=True)
     )
-    assert report.sequences[0].points == sum(map(len, scans))
+    assert report.sequences[0].counters.points == sum(map(len, scans))
 
 
 @pytest.mark.slow
