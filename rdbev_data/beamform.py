@@ -305,16 +305,10 @@ def bev_sampler(
     a = azimuth_index.reshape(-1)[cells]
     r0 = np.minimum(np.floor(r).astype(np.int64), n_range - 2)
     a0 = np.minimum(np.floor(a).astype(np.int64), n_azimuth - 2)
+    corner = r0 * n_azimuth + a0
+    weights = ((r - r0).astype(np.float32), (a - a0).astype(np.float32))
     return BevSampler(
-        range_index=range_index,
-        azimuth_index=azimuth_index,
-        inside=inside,
-        n_range=int(n_range),
-        n_azimuth=n_azimuth,
-        cells=cells,
-        corner=r0 * n_azimuth + a0,
-        range_frac=(r - r0).astype(np.float32),
-        azimuth_frac=(a - a0).astype(np.float32),
+        range_index, azimuth_index, inside, int(n_range), n_azimuth, cells, corner, *weights
     )
 
 
