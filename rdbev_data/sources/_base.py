@@ -10,19 +10,21 @@ from __future__ import annotations
 
 from collections.abc import Collection, Iterator
 from pathlib import Path
-from types import TracebackType
 from typing import ClassVar, Protocol, Self, runtime_checkable
 
 from rdbev_data.errors import SourceError
 from rdbev_data.records import DatagramBatch, RawMessage, StreamInfo
 
 __all__ = [
+    "BatchSource",
+    "Closeable",
     "LogNotFoundError",
     "LogReader",
     "LogWriteError",
     "ReaderBase",
     "TruncatedLogError",
     "parse_max_datagrams",
+    "read_head",
 ]
 
 
@@ -82,7 +84,50 @@ def parse_max_datagrams(value: int) -> int:
     return value
 
 
-class ReaderBase:
+def read_head(path: Path, n: int) -> bytes:
+    """The first ``n`` bytes of the file ``path`` (fewer when it is shorter); an empty
+    file is a :class:`SourceError`."""
+    with path.open("rb") as f:
+        head = f.read(n)
+    if not head:
+        raise SourceError(f"{str(path)!r}: the file is empty; nothing to read")
+    return head
+
+
+class Closeable:
+    """Closed at the end of a ``with`` block: ``__exit__`` calls :meth:`close`."""
+
+    def close(self) -> None:
+        return None
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class BatchSource(Closeable):
+    """What readers and recordings share: :meth:`datagram_batches` checks
+    ``max_datagrams`` when called, then leaves the batching to :meth:`_batches`."""
+
+    def datagram_batches(
+        self,
+        streams: Collection[str],
+        max_datagrams: int = 8192,
+        *,
+        payload_field: str = "payload",
+    ) -> Iterator[DatagramBatch]:
+        """Datagrams of ``streams`` packed into batches of at most ``max_datagrams``."""
+        return self._batches(streams, parse_max_datagrams(max_datagrams), payload_field)
+
+    def _batches(
+        self, streams: Collection[str], max_datagrams: int, payload_field: str
+    ) -> Iterator[DatagramBatch]:
+        raise NotImplementedError
+
+
+class ReaderBase(BatchSource):
     """Shared state of the readers: path, size, skip counts, warnings, truncation."""
 
     format: ClassVar[str] = ""
@@ -114,15 +159,6 @@ class ReaderBase:
         raise NotImplementedError
 
     def messages(self, streams: Collection[str] | None = None) -> Iterator[RawMessage]:
-        raise NotImplementedError
-
-    def datagram_batches(
-        self,
-        streams: Collection[str],
-        max_datagrams: int = 8192,
-        *,
-        payload_field: str = "payload",
-    ) -> Iterator[DatagramBatch]:
         raise NotImplementedError
 
     def _stream_map(self, streams: Collection[str] | None) -> dict[str, StreamInfo]:
@@ -158,20 +194,6 @@ class ReaderBase:
         self._warn(line)
         if self.strict:
             raise TruncatedLogError(line, offset)
-
-    def close(self) -> None:
-        return None
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({str(self.path)!r})"

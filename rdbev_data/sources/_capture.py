@@ -15,7 +15,7 @@ import numpy as np
 from rdbev_data.errors import SourceError
 from rdbev_data.records import DatagramBatch, RawMessage, StreamInfo
 
-from ._base import ReaderBase, parse_max_datagrams
+from ._base import ReaderBase
 from ._kinds import kind_of_udp
 from ._udp import SKIP_REASONS, gather, udp_payloads
 
@@ -120,16 +120,11 @@ class CaptureReader(ReaderBase):
                     w.buf[a : a + int(w.length[i])].tobytes(),
                 )
 
-    def datagram_batches(
-        self,
-        streams: Collection[str],
-        max_datagrams: int = 8192,
-        *,
-        payload_field: str = "payload",
+    def _batches(
+        self, streams: Collection[str], max_datagrams: int, payload_field: str
     ) -> Iterator[DatagramBatch]:
         """Batches per port, at most ``max_datagrams`` each, ordered by first datagram
         time; ``payload_field`` does not apply to captures."""
-        parse_max_datagrams(max_datagrams)
         mask = self._port_mask(streams)
         for w in self._udp_windows(max_datagrams):
             ok = np.flatnonzero(w.status == 0)

@@ -22,6 +22,7 @@ import numpy as np
 from rdbev_data.errors import DecodeError, SourceError, UnsupportedFormatError
 from rdbev_data.records import StreamInfo
 
+from ._base import read_head
 from ._kinds import kind_of_msgtype
 from ._mcap_records import (
     FOOTER_BYTES,
@@ -90,10 +91,7 @@ class McapLogReader(MessageReaderBase):
 
     def __init__(self, path: str | Path, *, strict: bool = False) -> None:
         super().__init__(path, strict=strict)
-        with self.path.open("rb") as f:
-            head = f.read(len(MAGIC) + 9)
-        if not head:
-            raise SourceError(f"{str(self.path)!r}: the file is empty; nothing to read")
+        head = read_head(self.path, len(MAGIC) + 9)
         if not head.startswith(MAGIC[: len(head)]) or len(head) < len(MAGIC):
             if head.startswith(MAGIC[: len(head)]):
                 raise SourceError(

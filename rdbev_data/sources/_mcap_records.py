@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from ._window import stop_before_record
+
 __all__ = [
     "MAGIC",
     "OP",
@@ -54,12 +56,9 @@ def walk_mcap_records(
     cap = op.shape[0]
     n = 0
     while True:
-        if pos == end:
-            return n, pos, 0, 0
-        if n == cap:
-            return n, pos, 2, 0
-        if pos + 9 > end:
-            return n, pos, 1, 9
+        stop, need = stop_before_record(pos, end, n, cap, 9, 9)
+        if stop >= 0:
+            return n, pos, stop, need
         ln = 0
         for k in range(8):
             ln |= int(buf[pos + 1 + k]) << (8 * k)

@@ -19,7 +19,7 @@ import numpy as np
 from rdbev_data.errors import DecodeError, SourceError
 from rdbev_data.records import DatagramBatch, RawMessage, StreamInfo
 
-from ._base import ReaderBase, parse_max_datagrams
+from ._base import ReaderBase
 from ._cdr import parse_packet_messages
 from ._msgdefs import PACKET, PACKETS
 from ._typestore import deserialize, get_typestore
@@ -120,16 +120,11 @@ class MessageReaderBase(ReaderBase):
             conv = convert[si]
             yield RawMessage(names[si], time_ns, conv(data) if conv else bytes(data))
 
-    def datagram_batches(
-        self,
-        streams: Collection[str],
-        max_datagrams: int = 8192,
-        *,
-        payload_field: str = "payload",
+    def _batches(
+        self, streams: Collection[str], max_datagrams: int, payload_field: str
     ) -> Iterator[DatagramBatch]:
         """Datagrams of Packet/Packets topics (by offset) or of any type with a ``uint8[]``
         field ``payload_field`` (through the deserializer), in batches per stream."""
-        parse_max_datagrams(max_datagrams)
         infos = self._stream_map(streams)
         names = list(infos)
         for w in self._windows(names):
@@ -137,11 +132,13 @@ class MessageReaderBase(ReaderBase):
             for si, name in enumerate(names):
                 sel = np.flatnonzero(w.stream == si)
                 if sel.shape[0]:
-                    batches.extend(self._batches(infos[name], w, sel, max_datagrams, payload_field))
+                    batches.extend(
+                        self._stream_batches(infos[name], w, sel, max_datagrams, payload_field)
+                    )
             batches.sort(key=lambda b: int(b.time_ns[0]))
             yield from batches
 
-    def _batches(
+    def _stream_batches(
         self,
         info: StreamInfo,
         w: MessageWindow,

@@ -11,8 +11,9 @@ import numpy as np
 
 from rdbev_data.errors import SourceError, UnsupportedFormatError
 
+from ._base import read_head
 from ._capture import CaptureReader, FrameWindow
-from ._window import CORRUPT, END, FULL, INCOMPLETE, Window
+from ._window import CORRUPT, END, FULL, INCOMPLETE, Window, stop_before_record
 
 __all__ = ["PcapReader", "walk_pcap_records"]
 
@@ -67,12 +68,9 @@ def walk_pcap_records(
     n = 0
     frac_ns = 1 if nanos else 1000
     while True:
-        if pos == end:
-            return n, pos, 0, 0
-        if n == cap:
-            return n, pos, 2, 0
-        if pos + 16 > end:
-            return n, pos, 1, 16
+        stop, need = stop_before_record(pos, end, n, cap, 16, 16)
+        if stop >= 0:
+            return n, pos, stop, need
         caplen = _u32(buf, pos + 8, big)
         if caplen > max_caplen:
             return n, pos, 3, 0
@@ -94,10 +92,7 @@ class PcapReader(CaptureReader):
 
     def __init__(self, path: str | Path, *, strict: bool = False) -> None:
         super().__init__(path, strict=strict)
-        with self.path.open("rb") as f:
-            head = f.read(GLOBAL_HEADER_BYTES)
-        if not head:
-            raise SourceError(f"{str(self.path)!r}: the file is empty; nothing to read")
+        head = read_head(self.path, GLOBAL_HEADER_BYTES)
         magic = struct.unpack("<I", head[:4])[0] if len(head) >= 4 else -1
         if magic not in _MAGICS:
             raise UnsupportedFormatError(

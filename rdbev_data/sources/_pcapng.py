@@ -12,10 +12,11 @@ import numpy as np
 
 from rdbev_data.errors import SourceError, UnsupportedFormatError
 
+from ._base import read_head
 from ._capture import CaptureReader, FrameWindow
 from ._pcap import _u32
 from ._udp import STATUS_BAD_INTERFACE
-from ._window import CORRUPT, FULL, INCOMPLETE, SPECIAL, Window
+from ._window import CORRUPT, FULL, INCOMPLETE, SPECIAL, Window, stop_before_record
 
 __all__ = ["PcapngReader", "walk_pcapng_blocks"]
 
@@ -77,12 +78,9 @@ def walk_pcapng_blocks(
     n_if = if_link.shape[0]
     n = 0
     while True:
-        if pos == end:
-            return n, pos, 0, 0
-        if n == cap:
-            return n, pos, 2, 0
-        if pos + 8 > end:
-            return n, pos, 1, 12
+        stop, need = stop_before_record(pos, end, n, cap, 8, 12)
+        if stop >= 0:
+            return n, pos, stop, need
         btype = _u32(buf, pos, big)
         if btype == 0x0A0D0D0A or btype == 1:
             return n, pos, 4, 0
@@ -198,10 +196,7 @@ class PcapngReader(CaptureReader):
 
     def __init__(self, path: str | Path, *, strict: bool = False) -> None:
         super().__init__(path, strict=strict)
-        with self.path.open("rb") as f:
-            head = f.read(12)
-        if not head:
-            raise SourceError(f"{str(self.path)!r}: the file is empty; nothing to read")
+        head = read_head(self.path, 12)
         if not head.startswith(self.magics[0]):
             raise UnsupportedFormatError(
                 f"{str(self.path)!r}: not a pcapng file (starts with {head[:4].hex()!r} at "

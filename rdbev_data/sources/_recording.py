@@ -6,19 +6,17 @@ import dataclasses
 import heapq
 from collections.abc import Collection, Iterator, Sequence
 from pathlib import Path
-from types import TracebackType
-from typing import Self
 
 from rdbev_data.errors import SourceError, UnsupportedFormatError
 from rdbev_data.records import DatagramBatch, RawMessage, StreamInfo
 
-from ._base import LogNotFoundError, LogReader, parse_max_datagrams
+from ._base import BatchSource, LogNotFoundError, LogReader
 from ._registry import detect_format, open_log
 
 __all__ = ["Recording", "open_recording"]
 
 
-class Recording:
+class Recording(BatchSource):
     """Several logs read as one: stream names are unique (a name two logs share is
     prefixed with the file name, ``"radar.pcap:udp:55555"``), messages and batches
     come merged in time order."""
@@ -81,15 +79,10 @@ class Recording:
             *(renamed(k, n) for k, n in sorted(per.items())), key=lambda m: m.time_ns
         )
 
-    def datagram_batches(
-        self,
-        streams: Collection[str],
-        max_datagrams: int = 8192,
-        *,
-        payload_field: str = "payload",
+    def _batches(
+        self, streams: Collection[str], max_datagrams: int, payload_field: str
     ) -> Iterator[DatagramBatch]:
         """Batches of every log merged by the time of their first datagram."""
-        parse_max_datagrams(max_datagrams)
         per = self._select(streams)
 
         def renamed(k: int, names: dict[str, str]) -> Iterator[DatagramBatch]:
@@ -123,17 +116,6 @@ class Recording:
     def close(self) -> None:
         for s in self.sources:
             s.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def _folder_logs(folder: Path, strict: bool) -> tuple[list[LogReader], list[str]]:

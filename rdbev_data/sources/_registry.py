@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rdbev_data.errors import SourceError, UnsupportedFormatError
+from rdbev_data.errors import UnsupportedFormatError
 
-from ._base import LogNotFoundError, LogReader, ReaderBase
+from ._base import LogNotFoundError, LogReader, ReaderBase, read_head
 from ._mcap import McapLogReader
 from ._pcap import PcapReader
 from ._pcapng import PcapngReader
@@ -33,10 +33,7 @@ def detect_format(path: str | Path) -> str:
         raise LogNotFoundError(f"{str(path)!r}: no such file or folder; check the path")
     head = b""
     if path.is_file():
-        with path.open("rb") as f:
-            head = f.read(_HEAD_BYTES)
-        if not head:
-            raise SourceError(f"{str(path)!r}: the file is empty; nothing to read")
+        head = read_head(path, _HEAD_BYTES)
     for name, cls in READERS.items():
         if cls.sniff(path, head):
             return name

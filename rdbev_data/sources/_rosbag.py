@@ -12,10 +12,10 @@ from __future__ import annotations
 import dataclasses
 import heapq
 import sqlite3
-from collections.abc import Iterator
-from contextlib import ExitStack, contextmanager
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, ExitStack, contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from rosbags.interfaces import Connection, MessageDefinitionFormat
 from rosbags.rosbag1 import Reader as Bag1Reader
@@ -24,6 +24,7 @@ from rosbags.rosbag2 import Reader as Bag2Reader
 from rdbev_data.errors import DecodeError, SourceError, UnsupportedFormatError
 from rdbev_data.records import StreamInfo
 
+from ._base import read_head
 from ._kinds import kind_of_msgtype
 from ._mcap import McapLogReader
 from ._messages import MessageReaderBase
@@ -42,6 +43,26 @@ def _register(msgtype: str, text: str, encoding: str, reader: MessageReaderBase)
         register_definition(msgtype, text, encoding)
     except DecodeError as exc:
         reader._warn(f"{str(reader.path)!r}: definition of {msgtype!r} not usable: {exc}")
+
+
+_Bag = TypeVar("_Bag", Bag1Reader, Bag2Reader)
+
+
+@contextmanager
+def _opened(make: Callable[[Path], _Bag], path: Path, what: str, hint: str) -> Iterator[_Bag]:
+    """The rosbags reader ``make(path)``, open, closed on exit; failing to open it is a
+    :class:`SourceError` naming ``what`` could not be read, with ``hint`` on what to do."""
+    try:
+        bag = make(path)
+        bag.open()
+    except Exception as exc:  # rosbags ReaderError; struct, Unicode, apsw, YAML errors on damage
+        raise SourceError(
+            f"{str(path)!r}: rosbags cannot read this {what} ({exc}); {hint}"
+        ) from exc
+    try:
+        yield bag
+    finally:
+        bag.close()
 
 
 def _group_streams(
@@ -98,10 +119,7 @@ class Rosbag1Reader(MessageReaderBase):
 
     def __init__(self, path: str | Path, *, strict: bool = False) -> None:
         super().__init__(path, strict=strict)
-        with self.path.open("rb") as f:
-            head = f.read(len(ROSBAG1_MAGIC))
-        if not head:
-            raise SourceError(f"{str(self.path)!r}: the file is empty; nothing to read")
+        head = read_head(self.path, len(ROSBAG1_MAGIC))
         if head != ROSBAG1_MAGIC:
             raise UnsupportedFormatError(
                 f"{str(self.path)!r}: not a ROS 1 bag (starts with {head[:13]!r} at byte 0); "
@@ -110,20 +128,13 @@ class Rosbag1Reader(MessageReaderBase):
         with self._open():
             pass
 
-    @contextmanager
-    def _open(self) -> Iterator[Bag1Reader]:
-        bag = Bag1Reader(self.path)
-        try:
-            bag.open()
-        except Exception as exc:  # rosbags ReaderError, struct/Unicode errors on damage
-            raise SourceError(
-                f"{str(self.path)!r}: rosbags cannot read this ROS 1 bag ({exc}); it is "
-                "probably cut short or unindexed: run 'rosbag reindex' on it and retry"
-            ) from exc
-        try:
-            yield bag
-        finally:
-            bag.close()
+    def _open(self) -> AbstractContextManager[Bag1Reader]:
+        return _opened(
+            Bag1Reader,
+            self.path,
+            "ROS 1 bag",
+            "it is probably cut short or unindexed: run 'rosbag reindex' on it and retry",
+        )
 
     def _scan(self) -> list[StreamInfo]:
         with self._open() as bag:
@@ -173,10 +184,7 @@ class Rosbag2Reader(MessageReaderBase):
                     "open it with open_recording() to read the files inside"
                 )
         else:
-            with self.path.open("rb") as f:
-                head = f.read(len(SQLITE_MAGIC))
-            if not head:
-                raise SourceError(f"{str(self.path)!r}: the file is empty; nothing to read")
+            head = read_head(self.path, len(SQLITE_MAGIC))
             if head != SQLITE_MAGIC:
                 raise UnsupportedFormatError(
                     f"{str(self.path)!r}: not a ROS 2 sqlite3 bag (starts with {head!r} at "
@@ -227,20 +235,13 @@ class Rosbag2Reader(MessageReaderBase):
             for k, v in r.skipped.items():
                 self.skipped[k] = max(self.skipped.get(k, 0), v)
 
-    @contextmanager
-    def _open(self, part: Path) -> Iterator[Bag2Reader]:
-        try:
-            bag = Bag2Reader(part)
-            bag.open()
-        except Exception as exc:  # rosbags ReaderError, apsw errors, YAML errors
-            raise SourceError(
-                f"{str(part)!r}: rosbags cannot read this ROS 2 bag ({exc}); if it is cut "
-                "short, re-copy it; for a bare .mcap storage file open the file itself"
-            ) from exc
-        try:
-            yield bag
-        finally:
-            bag.close()
+    def _open(self, part: Path) -> AbstractContextManager[Bag2Reader]:
+        return _opened(
+            Bag2Reader,
+            part,
+            "ROS 2 bag",
+            "if it is cut short, re-copy it; for a bare .mcap storage file open the file itself",
+        )
 
     def _scan(self) -> list[StreamInfo]:
         if self._mcaps:

@@ -11,12 +11,39 @@ from __future__ import annotations
 
 from io import BufferedIOBase
 
+import numba
 import numpy as np
 
-__all__ = ["CORRUPT", "END", "FULL", "INCOMPLETE", "SPECIAL", "WINDOW_BYTES", "Window"]
+__all__ = [
+    "CORRUPT",
+    "END",
+    "FULL",
+    "INCOMPLETE",
+    "SPECIAL",
+    "WINDOW_BYTES",
+    "Window",
+    "stop_before_record",
+]
 
 END, INCOMPLETE, FULL, CORRUPT, SPECIAL = 0, 1, 2, 3, 4
 WINDOW_BYTES = 16 << 20
+
+
+@numba.njit(cache=True, nogil=True)
+def stop_before_record(
+    pos: int, end: int, n: int, cap: int, header_bytes: int, need: int
+) -> tuple[int, int]:
+    """The checks every walker makes before the record at ``pos``, having written ``n``
+    of ``cap`` records: ``(status, need)`` to return with (:data:`END` at ``end``,
+    :data:`FULL`, :data:`INCOMPLETE` needing ``need`` bytes when fewer than
+    ``header_bytes`` are left), or ``(-1, 0)`` when the record header can be read."""
+    if pos == end:
+        return END, 0
+    if n == cap:
+        return FULL, 0
+    if pos + header_bytes > end:
+        return INCOMPLETE, need
+    return -1, 0
 
 
 class Window:

@@ -11,14 +11,13 @@ from __future__ import annotations
 import shutil
 import struct
 from pathlib import Path
-from types import TracebackType
-from typing import Any, BinaryIO, Self
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from rdbev_data.errors import DecodeError
 
-from ._base import LogWriteError
+from ._base import Closeable, LogWriteError
 from ._cdr import DEFAULT_RECEIVER_IP, DEFAULT_SENDER_IP
 from ._typestore import get_ros1_typestore, get_typestore, message_definition
 
@@ -179,7 +178,7 @@ class _Rosbag1:
         self._w.close()
 
 
-class LogWriter:
+class LogWriter(Closeable):
     """Write a log: ``LogWriter(path, "mcap" | "rosbag2" | "rosbag1" | "pcap")``.
 
     Bag/MCAP formats: :meth:`add_stream` then :meth:`write` CDR bytes of a ROS 2
@@ -301,14 +300,3 @@ class LogWriter:
         if not self._closed:
             self._closed = True
             self._backend.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
