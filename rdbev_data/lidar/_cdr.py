@@ -72,16 +72,16 @@ class CdrReader:
         return int(value)
 
     def u32(self, field: str) -> int:
-        self.align(4)
-        self.need(4, field)
-        (value,) = self._u32.unpack_from(self.buf, self.pos)
-        self.pos += 4
-        return int(value)
+        return self._word(self._u32, field)
 
     def i32(self, field: str) -> int:
+        return self._word(self._i32, field)
+
+    def _word(self, word: struct.Struct, field: str) -> int:
+        """One aligned 4-byte integer read with ``word``."""
         self.align(4)
         self.need(4, field)
-        (value,) = self._i32.unpack_from(self.buf, self.pos)
+        (value,) = word.unpack_from(self.buf, self.pos)
         self.pos += 4
         return int(value)
 

@@ -110,109 +110,86 @@ F32, F64, U8, U16, I16, U32 = (
 )
 
 
-def _values(rng, names, shape, ints=()):
-    out = {}
-    for name in names:
-        if name in ints:
-            out[name] = rng.integers(0, 200, shape)
-        else:
-            out[name] = rng.normal(0, 30, shape)
-    return out
+XYZ = [("x", 0, F32), ("y", 4, F32), ("z", 8, F32)]
+XYZIRT = [*XYZ, ("intensity", 12, F32), ("ring", 16, U16), ("time", 18, F32)]  # velodyne driver
 
 
-def _layout(name: str, rng: np.random.Generator) -> tuple[Cloud, str | None]:
-    """Named layouts seen in the wild; returns the cloud and its intensity field name."""
-    if name == "step18":  # x y z float32, intensity uint8, ring uint16 at an odd offset
-        fields = [
-            ("x", 0, F32),
-            ("y", 4, F32),
-            ("z", 8, F32),
-            ("intensity", 12, U8),
-            ("ring", 13, U16),
-        ]
+@dataclass(frozen=True)
+class Layout:
+    """A field layout seen in the wild: ``shape`` (height, width) of the cloud, the
+    fields drawn as integers, and the field the decoder takes as intensity."""
+
+    fields: list[tuple[str, int, int]]
+    point_step: int
+    shape: tuple[int, int]
+    ints: tuple[str, ...] = ()
+    row_pad: int = 0
+    intensity: str | None = "intensity"
+
+    def cloud(self, rng: np.random.Generator, **options) -> Cloud:
+        """Random values (floats, then integers, each in field offset order)."""
+        by_offset = sorted(self.fields, key=lambda f: f[1])
+        names = [f[0] for f in by_offset if f[0] not in self.ints]
+        names += [f[0] for f in by_offset if f[0] in self.ints]
+        values = {
+            n: rng.integers(0, 200, self.shape) if n in self.ints else rng.normal(0, 30, self.shape)
+            for n in names
+        }
+        height = self.shape[0]
         return Cloud(
-            fields,
-            _values(rng, "xyz", (1, 57))
-            | _values(rng, ["intensity", "ring"], (1, 57), ("intensity", "ring")),
-            18,
-        ), "intensity"
-    if name == "step22":  # velodyne driver XYZIRT
-        fields = [
-            ("x", 0, F32),
-            ("y", 4, F32),
-            ("z", 8, F32),
-            ("intensity", 12, F32),
-            ("ring", 16, U16),
-            ("time", 18, F32),
-        ]
-        return Cloud(
-            fields,
-            _values(rng, ["x", "y", "z", "intensity", "time"], (1, 64))
-            | _values(rng, ["ring"], (1, 64), ("ring",)),
-            22,
-        ), "intensity"
-    if name == "step32":  # PCL PointXYZIRT with padding after z
-        fields = [
-            ("x", 0, F32),
-            ("y", 4, F32),
-            ("z", 8, F32),
-            ("intensity", 16, F32),
-            ("ring", 20, U16),
-            ("time", 24, F32),
-        ]
-        return Cloud(
-            fields,
-            _values(rng, ["x", "y", "z", "intensity", "time"], (1, 40))
-            | _values(rng, ["ring"], (1, 40), ("ring",)),
-            32,
-        ), "intensity"
-    if name == "bigendian":
-        cloud, _ = _layout("step32", rng)
-        cloud.big_endian = True
-        return cloud, "intensity"
-    if name == "cdr_bigendian":  # the CDR itself big-endian, point data little-endian
-        cloud, _ = _layout("step22", rng)
-        cloud.cdr_little_endian = False
-        return cloud, "intensity"
-    if name == "organized":  # height 4, rows padded by 8 bytes
-        fields = [("x", 0, F32), ("y", 4, F32), ("z", 8, F32), ("intensity", 12, F32)]
-        return Cloud(
-            fields, _values(rng, ["x", "y", "z", "intensity"], (4, 25)), 16, height=4, row_pad=8
-        ), "intensity"
-    if name == "row_step_zero":
-        cloud, _ = _layout("step22", rng)
-        cloud.row_step_zero = True
-        return cloud, "intensity"
-    if name == "float64_i":  # doubles, int16 intensity named "i", fields out of order
-        fields = [("i", 24, I16), ("z", 16, F64), ("x", 0, F64), ("y", 8, F64)]
-        return Cloud(
-            fields,
-            _values(rng, ["x", "y", "z"], (1, 30)) | _values(rng, ["i"], (1, 30), ("i",)),
-            26,
-        ), "i"
-    if name == "no_intensity":
-        fields = [("x", 0, F32), ("y", 4, F32), ("z", 8, F32)]
-        return Cloud(fields, _values(rng, "xyz", (1, 20)), 12), None
-    if name == "ouster":  # x y z pad, intensity f4, t u32, reflectivity u16, ring u8, ..., 48 bytes
-        fields = [
-            ("x", 0, F32),
-            ("y", 4, F32),
-            ("z", 8, F32),
+            self.fields, values, self.point_step, height=height, row_pad=self.row_pad, **options
+        )
+
+
+_LAYOUTS = {
+    # x y z float32, intensity uint8, ring uint16 at an odd offset
+    "step18": Layout(
+        [*XYZ, ("intensity", 12, U8), ("ring", 13, U16)], 18, (1, 57), ("intensity", "ring")
+    ),
+    "step22": Layout(XYZIRT, 22, (1, 64), ("ring",)),
+    # PCL PointXYZIRT with padding after z
+    "step32": Layout(
+        [*XYZ, ("intensity", 16, F32), ("ring", 20, U16), ("time", 24, F32)], 32, (1, 40), ("ring",)
+    ),
+    # height 4, rows padded by 8 bytes
+    "organized": Layout([*XYZ, ("intensity", 12, F32)], 16, (4, 25), row_pad=8),
+    # doubles, int16 intensity named "i", fields out of order
+    "float64_i": Layout(
+        [("i", 24, I16), ("z", 16, F64), ("x", 0, F64), ("y", 8, F64)],
+        26,
+        (1, 30),
+        ("i",),
+        intensity="i",
+    ),
+    "no_intensity": Layout(XYZ, 12, (1, 20), intensity=None),
+    # x y z pad, intensity f4, t u32, reflectivity u16, ring u8, ..., 48 bytes
+    "ouster": Layout(
+        [
+            *XYZ,
             ("intensity", 16, F32),
             ("t", 20, U32),
             ("reflectivity", 24, U16),
             ("ring", 26, U8),
             ("range", 32, U32),
-        ]
-        ints = ("t", "reflectivity", "ring", "range")
-        return Cloud(
-            fields,
-            _values(rng, ["x", "y", "z", "intensity"], (2, 16))
-            | _values(rng, list(ints), (2, 16), ints),
-            48,
-            height=2,
-        ), "intensity"
-    raise AssertionError(name)
+        ],
+        48,
+        (2, 16),
+        ("t", "reflectivity", "ring", "range"),
+    ),
+}
+# a layout above written differently: (layout, Cloud options)
+_VARIANTS = {
+    "bigendian": ("step32", {"big_endian": True}),
+    "cdr_bigendian": ("step22", {"cdr_little_endian": False}),  # point data little-endian
+    "row_step_zero": ("step22", {"row_step_zero": True}),
+}
+
+
+def _layout(name: str, rng: np.random.Generator) -> tuple[Cloud, str | None]:
+    """The cloud of a named layout or variant and its intensity field name."""
+    base, options = _VARIANTS.get(name, (name, {}))
+    layout = _LAYOUTS[base]
+    return layout.cloud(rng, **options), layout.intensity
 
 
 LAYOUTS = [
@@ -266,9 +243,7 @@ def test_memoryview_input() -> None:
 
 
 def test_empty_cloud() -> None:
-    cloud = Cloud(
-        [("x", 0, F32), ("y", 4, F32), ("z", 8, F32)], {n: np.zeros((1, 0)) for n in "xyz"}, 12
-    )
+    cloud = Cloud(XYZ, {n: np.zeros((1, 0)) for n in "xyz"}, 12)
     frame = decode_pointcloud2(cloud.cdr(), LOG_NS)
     assert frame.points.shape == (0, 4) and frame.points.dtype == np.float32
 
@@ -300,16 +275,7 @@ def test_encoder_bytes_equal_rosbags_serializer() -> None:
     arrays = _xyzirt(100)
     ours = encode_pointcloud2(**arrays, stamp_ns=STAMP_NS, frame_id="velodyne")
     cloud = Cloud(
-        [
-            ("x", 0, F32),
-            ("y", 4, F32),
-            ("z", 8, F32),
-            ("intensity", 12, F32),
-            ("ring", 16, U16),
-            ("time", 18, F32),
-        ],
-        {("time" if k == "time_s" else k): v[None, :] for k, v in arrays.items()},
-        22,
+        XYZIRT, {("time" if k == "time_s" else k): v[None, :] for k, v in arrays.items()}, 22
     )
     msg = TS.deserialize_cdr(cloud.cdr(), "sensor_msgs/msg/PointCloud2")
     msg.is_dense = True
@@ -369,7 +335,7 @@ def test_encoder_errors(change: dict, match: str) -> None:
 
 
 def _xyz_cloud(**kwargs) -> Cloud:
-    fields = kwargs.pop("fields", [("x", 0, F32), ("y", 4, F32), ("z", 8, F32)])
+    fields = kwargs.pop("fields", XYZ)
     values = {f[0]: np.ones((1, 4)) for f in fields}
     return Cloud(fields, values, kwargs.pop("point_step", 12), **kwargs)
 
