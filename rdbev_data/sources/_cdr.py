@@ -212,6 +212,24 @@ def _append_packet(
     out += payload
 
 
+def _addressing(
+    sender_port: int,
+    receiver_port: int,
+    frame_id: str,
+    sender_ip: Sequence[int],
+    receiver_ip: Sequence[int],
+) -> tuple[bytes, int, bytes, int, bytes]:
+    """The checked ``_append_packet`` arguments after the stamp: sender ip and port,
+    receiver ip and port, NUL-terminated frame id."""
+    return (
+        _parse_ip(sender_ip, "sender_ip"),
+        _parse_port(sender_port, "sender_port"),
+        _parse_ip(receiver_ip, "receiver_ip"),
+        _parse_port(receiver_port, "receiver_port"),
+        frame_id.encode() + b"\0",
+    )
+
+
 def encode_packet_cdr(
     payload: bytes | memoryview,
     stamp_ns: int,
@@ -228,11 +246,7 @@ def encode_packet_cdr(
         out,
         payload,
         stamp_ns,
-        _parse_ip(sender_ip, "sender_ip"),
-        _parse_port(sender_port, "sender_port"),
-        _parse_ip(receiver_ip, "receiver_ip"),
-        _parse_port(receiver_port, "receiver_port"),
-        frame_id.encode() + b"\0",
+        *_addressing(sender_port, receiver_port, frame_id, sender_ip, receiver_ip),
     )
     return bytes(out)
 
@@ -255,13 +269,8 @@ def encode_packets_cdr(
             f"encode_packets_cdr got {len(payloads)} payloads but {len(stamps)} stamps; "
             "pass one stamp or one per payload"
         )
-    sip, rip = _parse_ip(sender_ip, "sender_ip"), _parse_ip(receiver_ip, "receiver_ip")
-    sport, rport = (
-        _parse_port(sender_port, "sender_port"),
-        _parse_port(receiver_port, "receiver_port"),
-    )
-    fid = frame_id.encode() + b"\0"
+    addressing = _addressing(sender_port, receiver_port, frame_id, sender_ip, receiver_ip)
     out = bytearray(b"\x00\x01\x00\x00") + struct.pack("<I", len(payloads))
     for payload, st in zip(payloads, stamps, strict=True):
-        _append_packet(out, payload, int(st), sip, sport, rip, rport, fid)
+        _append_packet(out, payload, int(st), *addressing)
     return bytes(out)
