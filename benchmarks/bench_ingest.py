@@ -24,7 +24,7 @@ from pathlib import Path
 from unittest import mock
 
 import numpy as np
-from bench_radar import decode_pieces_before, parse_datagrams_reference
+from bench_radar import best_times, decode_pieces_before, loadavg, parse_datagrams_reference
 
 from rdbev_data.config import RigConfig, SplitConfig, SyncConfig, default_rig
 from rdbev_data.ingest import IngestOptions, ingest
@@ -164,24 +164,15 @@ def main() -> None:
         }
         if args.profile:
             jobs.update(parts(log, rig))
-        # interleaved repeats, best of each: wall time, and the CPU time of this
-        # process (all its threads), which leaves out the time other processes held
-        # the cores (the figure to compare on a busy machine)
-        wall = dict.fromkeys(jobs, float("inf"))
-        cpu = dict.fromkeys(jobs, float("inf"))
-        load = _loadavg()
-        for _ in range(args.repeat):
-            for name, job in jobs.items():
-                t, c = time.perf_counter(), time.process_time()
-                job()
-                cpu[name] = min(cpu[name], time.process_time() - c)
-                wall[name] = min(wall[name], time.perf_counter() - t)
+        # the CPU time of this process, all its threads
+        load = loadavg()
+        wall, cpu = best_times(jobs, args.repeat, time.process_time)
         assert all(r.frames == n_pairs for r in reports), [r.frames for r in reports]
 
     print(
         f"log: {size_mb:.0f} MB, {n_dgrams} datagrams, {len(cubes)} radar frames, "
         f"{len(points)} LiDAR scans -> {n_pairs} pairs; load average {load} before, "
-        f"{_loadavg()} after; best of {args.repeat}"
+        f"{loadavg()} after; best of {args.repeat}"
     )
     print("                        wall      CPU")
     print(f"read log bytes     {wall['read']:7.2f} s {cpu['read']:7.2f} s")
@@ -209,11 +200,6 @@ def main() -> None:
         print(
             f"  {'the rest (pairing, index, records, finalize)':58s} {cpu['ingest'] - named:6.3f}"
         )
-
-
-def _loadavg() -> str:
-    with open("/proc/loadavg") as fh:
-        return " ".join(fh.read().split()[:3])
 
 
 if __name__ == "__main__":

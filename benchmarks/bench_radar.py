@@ -33,10 +33,11 @@ from rdbev_data.radar import (
     scan_headers,
 )
 from rdbev_data.radar import _assemble as radar_assemble
+from rdbev_data.radar._kernels import next_wire_row, wire_position
 from rdbev_data.records import CubeFrame, DatagramBatch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from support.radar import parse_datagrams_reference  # noqa: E402 (tests/support/radar.py)
+from radar.reference import parse_datagrams_reference  # noqa: E402 (tests/radar/reference.py)
 
 TARGET_DPS = 500_000  # per core
 TARGET_MEMCPY = 4.0  # at most this many times a memcpy of the same bytes
@@ -82,20 +83,13 @@ def decode_pieces_before(
     """``rdbev_data.radar._kernels.decode_pieces`` as it was before it moved elements
     as 32-bit words: each int16 assembled byte by byte (the "before" of the table)."""
     n_total = out.shape[0]
-    n1, n2, n3 = dims[1], dims[2], dims[3]
-    s0, s1, s2, s3 = out_strides[0], out_strides[1], out_strides[2], out_strides[3]
+    n3, s3 = dims[3], out_strides[3]
     for i in range(src_start.shape[0]):
         e = dst_start[i] // 4
         count = min(length[i] // 4, n_total - e)
         if count <= 0:
             continue
-        c3 = e % n3
-        t = e // n3
-        c2 = t % n2
-        t = t // n2
-        c1 = t % n1
-        c0 = t // n1
-        o = c0 * s0 + c1 * s1 + c2 * s2 + c3 * s3
+        c1, c2, c3, o = wire_position(e, dims, out_strides)
         p = src_start[i]
         for _ in range(count):
             a = p + real_offset
@@ -112,22 +106,13 @@ def decode_pieces_before(
             c3 += 1
             o += s3
             if c3 == n3:
-                c3 = 0
-                o += s2 - n3 * s3
-                c2 += 1
-                if c2 == n2:
-                    c2 = 0
-                    o += s1 - n2 * s2
-                    c1 += 1
-                    if c1 == n1:
-                        c1 = 0
-                        o += s0 - n1 * s1
+                c1, c2, c3, o = next_wire_row(c1, c2, o, dims, out_strides)
 
 
 def assemble_before(data: list[DatagramBatch]) -> list[CubeFrame]:
     """:class:`CubeAssembler` with the header parser and cube decoder it had before
-    (the numpy formulation of ``parse_datagrams``, kept in tests/radar as the kernel's
-    reference, and :func:`decode_pieces_before`)."""
+    (the numpy formulation of ``parse_datagrams``, kept in tests/radar/reference.py as the
+    kernel's twin, and :func:`decode_pieces_before`)."""
     with (
         mock.patch.object(radar_assemble, "parse_datagrams", parse_datagrams_reference),
         mock.patch.object(radar_assemble, "decode_pieces", decode_pieces_before),
@@ -214,19 +199,10 @@ def main() -> None:
         "slices": lambda: [bytes(d) for d in datagrams],
         "naive": lambda: naive_assemble(subset),
     }
-    # interleaved repeats, best of each: load changes on a shared machine hit all alike;
-    # wall time and the CPU time of this thread (which leaves out the time other
-    # processes held the core: the figure to compare on a busy machine)
-    wall = {name: float("inf") for name in jobs}
-    cpu = dict(wall)
-    load = _loadavg()
-    for _ in range(args.repeat):
-        for name, job in jobs.items():
-            t0, c0 = time.perf_counter(), time.thread_time()
-            job()
-            cpu[name] = min(cpu[name], time.thread_time() - c0)
-            wall[name] = min(wall[name], time.perf_counter() - t0)
-    print(f"load average {load} before, {_loadavg()} after")
+    # the CPU time of this thread: the assembler runs in it
+    load = loadavg()
+    wall, cpu = best_times(jobs, args.repeat, time.thread_time)
+    print(f"load average {load} before, {loadavg()} after")
     for label, times in (("wall", wall), ("CPU", cpu)):
         t_asm, t_scan, t_memcpy, t_slices = (
             times[k] for k in ("assemble", "scan", "memcpy", "slices")
@@ -273,11 +249,28 @@ def profile(assemble: Callable[[], object]) -> None:
     for _ in range(10):
         assemble()
     profiler.disable()
-    print(f"profile of 10 assemblies (load average {_loadavg()})")
+    print(f"profile of 10 assemblies (load average {loadavg()})")
     pstats.Stats(profiler).sort_stats("tottime").print_stats(12)
 
 
-def _loadavg() -> str:
+def best_times(
+    jobs: dict[str, Callable[[], object]], repeat: int, cpu_clock: Callable[[], float]
+) -> tuple[dict[str, float], dict[str, float]]:
+    """Best wall and CPU time (``cpu_clock``) of each job over ``repeat`` interleaved
+    rounds: load changes on a shared machine hit all jobs alike, and the CPU time leaves
+    out the time other processes held the core (the figure to compare on a busy machine)."""
+    wall = dict.fromkeys(jobs, float("inf"))
+    cpu = dict.fromkeys(jobs, float("inf"))
+    for _ in range(repeat):
+        for name, job in jobs.items():
+            t0, c0 = time.perf_counter(), cpu_clock()
+            job()
+            cpu[name] = min(cpu[name], cpu_clock() - c0)
+            wall[name] = min(wall[name], time.perf_counter() - t0)
+    return wall, cpu
+
+
+def loadavg() -> str:
     with open("/proc/loadavg") as fh:
         return " ".join(fh.read().split()[:3])
 

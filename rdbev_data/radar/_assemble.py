@@ -184,27 +184,19 @@ class CubeAssembler:
 
     def feed(self, batch: DatagramBatch) -> list[CubeFrame]:
         """Parse one batch; return the frames it finished."""
-        self._check_mode(times=False)
-        out: list[CubeFrame] = self._feed(batch)
-        return out
+        return self._feed(batch, times=False)
 
     def flush(self) -> list[CubeFrame]:
         """Finish every open frame (end of stream) and return what is returnable."""
-        self._check_mode(times=False)
-        out: list[CubeFrame] = self._flush()
-        return out
+        return self._flush(times=False)
 
     def feed_times(self, batch: DatagramBatch) -> list[FrameTimes]:
         """:meth:`feed` of an assembler made with ``times_only``."""
-        self._check_mode(times=True)
-        out: list[FrameTimes] = self._feed(batch)
-        return out
+        return self._feed(batch, times=True)
 
     def flush_times(self) -> list[FrameTimes]:
         """:meth:`flush` of an assembler made with ``times_only``."""
-        self._check_mode(times=True)
-        out: list[FrameTimes] = self._flush()
-        return out
+        return self._flush(times=True)
 
     def _check_mode(self, *, times: bool) -> None:
         if times != self.times_only:
@@ -213,7 +205,8 @@ class CubeAssembler:
                 f"this assembler was made with times_only={self.times_only}: use {use}"
             )
 
-    def _feed(self, batch: DatagramBatch) -> list[Any]:
+    def _feed(self, batch: DatagramBatch, *, times: bool) -> list[Any]:
+        self._check_mode(times=times)
         n = len(batch)
         if n <= 0:
             return []
@@ -239,7 +232,8 @@ class CubeAssembler:
         self._seq += n
         return self._drain()
 
-    def _flush(self) -> list[Any]:
+    def _flush(self, *, times: bool) -> list[Any]:
+        self._check_mode(times=times)
         for frame in list(self._open.values()):
             self._finish(frame)
         return self._drain()

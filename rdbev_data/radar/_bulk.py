@@ -115,7 +115,7 @@ def _be_at(data: np.ndarray, start: int, length: int, k: int, width: int) -> int
 def _parse_kernel(
     data: np.ndarray, starts: np.ndarray, lengths: np.ndarray, table: np.ndarray
 ) -> tuple[np.ndarray, ...]:
-    """The fields of :class:`ParsedDatagrams` (less ``length``), one datagram at a time.
+    """The fields of :class:`ParsedDatagrams` in order, less ``length``; one datagram at a time.
 
     One loop instead of some fifty numpy passes over the batch (each allocating
     arrays), which took a third of the assembler's time; the same definitions, checked
@@ -227,31 +227,9 @@ def parse_datagrams(data: np.ndarray, offsets: np.ndarray) -> ParsedDatagrams:
         )
     starts = offsets[:-1]
     lengths = offsets[1:] - starts
-    (
-        reason,
-        app,
-        flags,
-        payload_start,
-        payload_length,
-        message_counter,
-        frame_counter,
-        debug_flags,
-        port_id,
-        segmented,
-    ) = _parse_kernel(data, starts, lengths, CRC16_TABLE)
-    return ParsedDatagrams(
-        reason=reason,
-        length=lengths,
-        app_protocol=app,
-        flags=flags,
-        payload_start=payload_start,
-        payload_length=payload_length,
-        message_counter=message_counter,
-        frame_counter=frame_counter,
-        debug_flags=debug_flags,
-        port_id=port_id,
-        segmented=segmented,
-    )
+    # the kernel returns the fields of ParsedDatagrams in order, all but ``length``
+    reason, *fields = _parse_kernel(data, starts, lengths, CRC16_TABLE)
+    return ParsedDatagrams(reason, lengths, *fields)
 
 
 def make_datagram_batch(

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._headers import CubeHeader
+from ..records import CubeFrame
+from ._headers import CubeHeader, EncodeError
 
 __all__ = [
     "MISSING_VALUE",
     "PROVENANCE_FALLBACK",
     "PROVENANCE_STRIDES",
+    "cube_of",
     "decode_cube_bytes",
     "missing_elements",
     "strides_consistent",
@@ -19,6 +21,20 @@ __all__ = [
 MISSING_VALUE = 32767  # fill of never-received elements, real and imaginary
 PROVENANCE_STRIDES = "strides"
 PROVENANCE_FALLBACK = "fallback-order"
+
+
+def cube_of(frame: CubeFrame) -> np.ndarray:
+    """``frame.cube``, checked before it is encoded: int16 (chirp, rx, range, doppler, 2)."""
+    cube = frame.cube
+    if (
+        not isinstance(cube, np.ndarray)
+        or cube.ndim != 5
+        or cube.shape[4] != 2
+        or cube.dtype != np.int16
+    ):
+        got = (type(cube).__name__, getattr(cube, "shape", None), getattr(cube, "dtype", None))
+        raise EncodeError(f"frame.cube is {got!r}; expected int16 (chirp, rx, range, doppler, 2)")
+    return cube
 
 
 def _axes(h: CubeHeader) -> tuple[tuple[int, int, int, int], tuple[int, int, int, int]]:

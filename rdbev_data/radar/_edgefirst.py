@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import DecodeError
 from ..records import BinProperties, CubeFrame
+from ._cube import cube_of
 from ._headers import EncodeError
 
 __all__ = [
@@ -259,16 +260,7 @@ def encode_radar_cube_msg(frame: CubeFrame, *, frame_id: str = "radar") -> bytes
     RXCHANNEL, RANGE, DOPPLER], complex, scales [1, 1, range per bin, speed per bin]
     (all 1 without bin properties).  The header stamp is ``header_stamp_ns``, or
     ``time_ns`` when that is -1; ``frame_id`` is the header's frame name."""
-    cube = frame.cube
-    if (
-        not isinstance(cube, np.ndarray)
-        or cube.ndim != 5
-        or cube.shape[4] != 2
-        or cube.dtype != np.int16
-    ):
-        raise EncodeError(
-            f"frame.cube is {getattr(cube, 'shape', cube)!r}; expected int16 (chirp, rx, range, doppler, 2)"
-        )
+    cube = cube_of(frame)
     n_chirp, n_rx, n_range, n_doppler, _ = cube.shape
     for name, value in (
         ("chirp", n_chirp),

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..records import BinProperties, CubeFrame
 from ._crc import crc16_batch
+from ._cube import cube_of
 from ._headers import (
     CUBE_HEADER_SIZE,
     DEBUG_HEADER_SIZE,
@@ -53,17 +54,32 @@ def _check(name: str, value: int, lo: int, hi: int) -> None:
         raise EncodeError(f"{name} {value!r} does not fit the SMS stream; use {lo}..{hi}")
 
 
-def _cube_of(frame: CubeFrame) -> np.ndarray:
-    cube = frame.cube
-    if (
-        not isinstance(cube, np.ndarray)
-        or cube.ndim != 5
-        or cube.shape[4] != 2
-        or cube.dtype != np.int16
-    ):
-        got = (type(cube).__name__, getattr(cube, "shape", None), getattr(cube, "dtype", None))
-        raise EncodeError(f"frame.cube is {got!r}; expected int16 (chirp, rx, range, doppler, 2)")
-    return cube
+def dense_cube_header(
+    shape: Sequence[int], axis_order: Sequence[str], real_first: bool, **fields: int
+) -> CubeHeader:
+    """The cube header of a dense volume of ``shape`` (chirp, rx, range, doppler) sent
+    with ``axis_order`` outermost first: 4-byte elements, real then imaginary int16
+    when ``real_first``; ``fields`` gives the other header fields (``first_range_gate``
+    is required)."""
+    sizes = dict(zip(("chirp", "rx", "range", "doppler"), shape, strict=True))
+    strides: dict[str, int] = {}
+    step = 4
+    for axis in reversed(tuple(axis_order)):
+        strides[axis] = step
+        step *= sizes[axis]
+    return CubeHeader(
+        imag_offset=2 if real_first else 0,
+        real_offset=0 if real_first else 2,
+        range_stride=strides["range"],
+        doppler_stride=strides["doppler"],
+        rx_stride=strides["rx"],
+        chirp_stride=strides["chirp"],
+        n_range=sizes["range"],
+        n_doppler=sizes["doppler"],
+        n_rx=sizes["rx"],
+        n_chirp=sizes["chirp"],
+        **fields,
+    )
 
 
 def _transport_headers(
@@ -110,7 +126,7 @@ def encode_frame_datagrams(
     doppler), ``real_first`` and ``excess_bytes`` (zero bytes sent after the volume)
     mimic other firmware; the cube header's strides always describe what is sent.
     """
-    cube = _cube_of(frame)
+    cube = cube_of(frame)
     n_chirp, n_rx, n_range, n_doppler, _ = cube.shape
     _check("chirp types", n_chirp, 1, 127)
     _check("rx channels", n_rx, 1, 127)
@@ -137,29 +153,15 @@ def encode_frame_datagrams(
         wire = wire[..., ::-1]
     dtype = np.dtype("<i2" if little_endian else ">i2")
     body = np.ascontiguousarray(wire, dtype=dtype).tobytes() + bytes(excess_bytes)
-    sizes = {"chirp": n_chirp, "rx": n_rx, "range": n_range, "doppler": n_doppler}
-    strides: dict[str, int] = {}
-    step = 4
-    for axis in reversed(tuple(axis_order)):
-        strides[axis] = step
-        step *= sizes[axis]
-    volume = step
-    cube_header = CubeHeader(
-        imag_offset=2 if real_first else 0,
-        real_offset=0 if real_first else 2,
-        range_stride=strides["range"],
-        doppler_stride=strides["doppler"],
-        rx_stride=strides["rx"],
-        chirp_stride=strides["chirp"],
-        n_range=n_range,
+    cube_header = dense_cube_header(
+        cube.shape[:4],
+        axis_order,
+        real_first,
         first_range_gate=frame.first_range_gate,
-        n_doppler=n_doppler,
-        n_rx=n_rx,
-        n_chirp=n_chirp,
-        element_size=4,
         element_type=frame.element_type,
         padding_bytes=padding_bytes,
     )
+    volume = 4 * cube_header.n_elements
     endianness = 2 if little_endian else 1
     port = encode_port_header(
         PortHeader(

@@ -11,6 +11,7 @@ assembler parses whole batches with :mod:`._bulk` and uses them once per frame o
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import struct
 from dataclasses import dataclass
@@ -93,14 +94,20 @@ class DebugFlag(enum.IntEnum):
     FOOTER = 3
 
 
+# the optional transport header fields in wire order, after the flags: (SmsHeader
+# field, the flag saying it is present, its struct format)
+_OPTIONAL_FIELDS = (
+    ("message_counter", TransportFlag.MESSAGE_COUNTER, ">H"),
+    ("client_id", TransportFlag.CLIENT_ID, ">I"),
+    ("data_id", TransportFlag.DATA_ID, ">H"),
+    ("segmentation", TransportFlag.SEGMENTATION, ">H"),
+)
+
+
 def transport_header_length(flags: int) -> int:
     """Header length H (CRC included) that ``flags`` imply: 12 + the optional fields."""
-    return (
-        MIN_TRANSPORT_HEADER
-        + 2 * bool(flags & TransportFlag.MESSAGE_COUNTER)
-        + 4 * bool(flags & TransportFlag.CLIENT_ID)
-        + 2 * bool(flags & TransportFlag.DATA_ID)
-        + 2 * bool(flags & TransportFlag.SEGMENTATION)
+    return MIN_TRANSPORT_HEADER + sum(
+        struct.calcsize(fmt) for _, bit, fmt in _OPTIONAL_FIELDS if flags & bit
     )
 
 
@@ -144,23 +151,19 @@ def encode_sms_header(
     _check_range("app_protocol", app_protocol, 0, 0xFF)
     _check_range("version", version, 0, 0xFF)
     flags = int(TransportFlag.NO_PAYLOAD_CRC) if no_payload_crc else 0
+    values = {
+        "message_counter": message_counter,
+        "client_id": client_id,
+        "data_id": data_id,
+        "segmentation": segmentation,
+    }
     optional = b""
-    if message_counter is not None:
-        _check_range("message_counter", message_counter, 0, 0xFFFF)
-        flags |= TransportFlag.MESSAGE_COUNTER
-        optional += struct.pack(">H", message_counter)
-    if client_id is not None:
-        _check_range("client_id", client_id, 0, 0xFFFFFFFF)
-        flags |= TransportFlag.CLIENT_ID
-        optional += struct.pack(">I", client_id)
-    if data_id is not None:
-        _check_range("data_id", data_id, 0, 0xFFFF)
-        flags |= TransportFlag.DATA_ID
-        optional += struct.pack(">H", data_id)
-    if segmentation is not None:
-        _check_range("segmentation", segmentation, 0, 0xFFFF)
-        flags |= TransportFlag.SEGMENTATION
-        optional += struct.pack(">H", segmentation)
+    for name, bit, fmt in _OPTIONAL_FIELDS:
+        value = values[name]
+        if value is not None:
+            _check_range(name, value, 0, (1 << (8 * struct.calcsize(fmt))) - 1)
+            flags |= bit
+            optional += struct.pack(fmt, value)
     h = MIN_TRANSPORT_HEADER + len(optional)
     head = struct.pack(">BBBHBI", START_BYTE, version, h, payload_length, app_protocol, flags)
     head += optional
@@ -201,12 +204,7 @@ def parse_sms_header(datagram: bytes | bytearray | memoryview) -> SmsHeader:
         )
     pos = 10
     fields: dict[str, int] = {}
-    for name, bit, fmt in (
-        ("message_counter", TransportFlag.MESSAGE_COUNTER, ">H"),
-        ("client_id", TransportFlag.CLIENT_ID, ">I"),
-        ("data_id", TransportFlag.DATA_ID, ">H"),
-        ("segmentation", TransportFlag.SEGMENTATION, ">H"),
-    ):
+    for name, bit, fmt in _OPTIONAL_FIELDS:
         if flags & bit:
             (fields[name],) = struct.unpack_from(fmt, buf, pos)
             pos += struct.calcsize(fmt)
@@ -301,27 +299,22 @@ def parse_port_header(payload: bytes | bytearray | memoryview, offset: int = 0) 
     return header
 
 
+def _pack_fields(fmt: str, what: str, header: PortHeader | CubeHeader) -> bytes:
+    """The fields of ``header`` in declaration order, which is their wire order, packed
+    with ``fmt``."""
+    try:
+        return struct.pack(fmt, *dataclasses.astuple(header))
+    except struct.error as exc:
+        raise EncodeError(f"{what} {header!r} does not fit its fields: {exc}") from None
+
+
 def encode_port_header(header: PortHeader) -> bytes:
     _check_range("port_id", header.port_id, 0, 0xFFFFFFFF)
     _check_range("timestamp", header.timestamp, 0, 2**64 - 1)
     _check_range("port_size", header.port_size, 0, 0xFFFFFFFF)
     if header.body_endianness not in (1, 2):
         raise EncodeError(f"body_endianness {header.body_endianness!r}: use 1 (big) or 2 (little)")
-    try:
-        return struct.pack(
-            _PORT_FMT,
-            header.port_id,
-            header.interface_major,
-            header.interface_minor,
-            header.timestamp,
-            header.port_size,
-            header.body_endianness,
-            header.port_index,
-            header.header_major,
-            header.header_minor,
-        )
-    except struct.error as exc:
-        raise EncodeError(f"port header {header!r} does not fit its fields: {exc}") from None
+    return _pack_fields(_PORT_FMT, "port header", header)
 
 
 _CUBE_FMT = "iiiiiihhhbbbb5xb"
@@ -389,26 +382,7 @@ def parse_cube_header(
 
 def encode_cube_header(header: CubeHeader, *, little_endian: bool = False) -> bytes:
     fmt = ("<" if little_endian else ">") + _CUBE_FMT
-    try:
-        return struct.pack(
-            fmt,
-            header.imag_offset,
-            header.real_offset,
-            header.range_stride,
-            header.doppler_stride,
-            header.rx_stride,
-            header.chirp_stride,
-            header.n_range,
-            header.first_range_gate,
-            header.n_doppler,
-            header.n_rx,
-            header.n_chirp,
-            header.element_size,
-            header.element_type,
-            header.padding_bytes,
-        )
-    except struct.error as exc:
-        raise EncodeError(f"cube header {header!r} does not fit its fields: {exc}") from None
+    return _pack_fields(fmt, "cube header", header)
 
 
 def parse_bin_properties(

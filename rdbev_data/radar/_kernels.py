@@ -10,7 +10,7 @@ import sys
 import numba
 import numpy as np
 
-__all__ = ["decode_pieces", "fill_ranges", "scatter_copy"]
+__all__ = ["decode_pieces", "fill_ranges", "next_wire_row", "scatter_copy", "wire_position"]
 
 _HOST_LITTLE = sys.byteorder == "little"
 # uint32 constants keep the word arithmetic in 32 bits (int literals widen it to 64)
@@ -85,8 +85,7 @@ def decode_pieces(
     the int16 values byte by byte, as the compiler vectorises the contiguous runs.
     """
     n_total = out.shape[0]
-    n1, n2, n3 = dims[1], dims[2], dims[3]
-    s0, s1, s2, s3 = out_strides[0], out_strides[1], out_strides[2], out_strides[3]
+    n3, s3 = dims[3], out_strides[3]
     hi = 0 if big_endian else 1  # wire byte of an int16's high byte
     lo = 1 - hi
     if _HOST_LITTLE:  # output bytes: real low, real high, imag low, imag high
@@ -103,13 +102,7 @@ def decode_pieces(
         count = min(length[i] // 4, n_total - e)
         if count <= 0:
             continue
-        c3 = e % n3
-        t = e // n3
-        c2 = t % n2
-        t = t // n2
-        c1 = t % n1
-        c0 = t // n1
-        o = c0 * s0 + c1 * s1 + c2 * s2 + c3 * s3
+        c1, c2, c3, o = wire_position(e, dims, out_strides)
         p = src_start[i]
         while count > 0:
             run = min(count, n3 - c3)
@@ -134,16 +127,44 @@ def decode_pieces(
             count -= run
             c3 += run
             if c3 == n3:
-                c3 = 0
-                o += s2 - n3 * s3
-                c2 += 1
-                if c2 == n2:
-                    c2 = 0
-                    o += s1 - n2 * s2
-                    c1 += 1
-                    if c1 == n1:  # the outermost axis needs no counter
-                        c1 = 0
-                        o += s0 - n1 * s1
+                c1, c2, c3, o = next_wire_row(c1, c2, o, dims, out_strides)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def wire_position(e: int, dims: np.ndarray, out_strides: np.ndarray) -> tuple[int, int, int, int]:
+    """Wire element ``e`` of a dense layout: its coordinates ``(c1, c2, c3)`` in the
+    mixed radix ``dims`` (the outermost, ``c0``, needs no counter) and the output element
+    ``o = sum(coord * out_strides)`` it lands at (see :func:`decode_pieces`)."""
+    n1, n2, n3 = dims[1], dims[2], dims[3]
+    c3 = e % n3
+    t = e // n3
+    c2 = t % n2
+    t = t // n2
+    c1 = t % n1
+    c0 = t // n1
+    o = c0 * out_strides[0] + c1 * out_strides[1] + c2 * out_strides[2] + c3 * out_strides[3]
+    return c1, c2, c3, o
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def next_wire_row(
+    c1: int, c2: int, o: int, dims: np.ndarray, out_strides: np.ndarray
+) -> tuple[int, int, int, int]:
+    """:func:`wire_position` of the element after the last of an innermost row: from
+    the row's ``c1, c2`` and the output element ``o`` one stride past its end, the next
+    ``(c1, c2, c3 = 0, o)``, carrying into the outer counters."""
+    n1, n2, n3 = dims[1], dims[2], dims[3]
+    s0, s1, s2, s3 = out_strides[0], out_strides[1], out_strides[2], out_strides[3]
+    o += s2 - n3 * s3
+    c2 += 1
+    if c2 == n2:
+        c2 = 0
+        o += s1 - n2 * s2
+        c1 += 1
+        if c1 == n1:
+            c1 = 0
+            o += s0 - n1 * s1
+    return c1, c2, 0, o
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

@@ -140,6 +140,23 @@ _TOTALS = (
 )
 
 
+class _Total:
+    """A read-only attribute of :class:`AssemblyStats`: the sum over its ports of the
+    :class:`PortStats` attribute of the same name."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, stats: AssemblyStats, owner: type | None = None) -> int:
+        return stats._total(self.name)
+
+    def __set__(self, stats: AssemblyStats, value: int) -> None:
+        raise AttributeError(
+            f"AssemblyStats.{self.name} is a total over the ports; set it on one port: "
+            f"stats.port(udp_port).{self.name}"
+        )
+
+
 @dataclass
 class AssemblyStats:
     """Per UDP port :class:`PortStats`, plus totals over all ports."""
@@ -156,25 +173,11 @@ class AssemblyStats:
     def _total(self, name: str) -> int:
         return sum(int(getattr(p, name)) for p in self.ports.values())
 
-    @property
-    def datagrams(self) -> int:
-        return self._total("datagrams")
-
-    @property
-    def bad_datagrams(self) -> int:
-        return self._total("bad_datagrams")
-
-    @property
-    def crc_errors(self) -> int:
-        return self._total("crc_errors")
-
-    @property
-    def frames_complete(self) -> int:
-        return self._total("frames_complete")
-
-    @property
-    def frames_incomplete(self) -> int:
-        return self._total("frames_incomplete")
+    datagrams = _Total()
+    bad_datagrams = _Total()
+    crc_errors = _Total()
+    frames_complete = _Total()
+    frames_incomplete = _Total()
 
     def to_dict(self) -> dict[str, Any]:
         """``{"ports": {"<udp port>": PortStats.to_dict()}, "totals": {...}}``."""

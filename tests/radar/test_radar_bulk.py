@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from support.radar import parse_datagrams_reference
 
 from rdbev_data.errors import DecodeError
 from rdbev_data.radar import (
@@ -21,6 +20,8 @@ from rdbev_data.radar import (
     parse_datagrams,
     parse_sms_header,
 )
+
+from .reference import parse_datagrams_reference
 
 
 def reference(dg: bytes) -> dict:

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rdbev_data.radar import CubeHeader, crc16_batch, crc16_ccitt_false, decode_cube_bytes
+from rdbev_data.radar import crc16_batch, crc16_ccitt_false, decode_cube_bytes
 from rdbev_data.radar._crc import CRC16_TABLE
 from rdbev_data.radar._cube import wire_layout
+from rdbev_data.radar._encode import dense_cube_header
 from rdbev_data.radar._kernels import decode_pieces, fill_ranges, scatter_copy
 
 from .reference import crc16_bitwise, fill_ranges_reference, scatter_copy_reference
@@ -101,26 +104,11 @@ def test_decode_pieces_matches_frame_buffer_reference(
 ):
     """One pass from pieces into the cube == copy into a frame buffer, then numpy decode."""
     n_chirp, n_rx, n_range, n_doppler = shape
-    sizes = dict(zip(("chirp", "rx", "range", "doppler"), shape, strict=True))
     names = [("chirp", "rx", "range", "doppler")[a] for a in order]
-    stride, step = {}, 4
-    for name in reversed(names):
-        stride[name] = step
-        step *= sizes[name]
-    volume = step
-    header = CubeHeader(
-        imag_offset=2 if real_first else 0,
-        real_offset=0 if real_first else 2,
-        range_stride=stride["range"],
-        doppler_stride=stride["doppler"],
-        rx_stride=stride["rx"],
-        chirp_stride=stride["chirp"] if consistent else -999,
-        n_range=n_range,
-        first_range_gate=0,
-        n_doppler=n_doppler,
-        n_rx=n_rx,
-        n_chirp=n_chirp,
-    )
+    header = dense_cube_header(shape, names, real_first, first_range_gate=0)
+    if not consistent:
+        header = dataclasses.replace(header, chirp_stride=-999)
+    volume = 4 * header.n_elements
     rng = np.random.default_rng(seed)
     wire = rng.integers(0, 256, volume + 4 * excess, dtype=np.uint8)
     # element-aligned pieces, stored shuffled in a source buffer with junk between
