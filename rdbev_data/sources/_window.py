@@ -29,7 +29,7 @@ END, INCOMPLETE, FULL, CORRUPT, SPECIAL = 0, 1, 2, 3, 4
 WINDOW_BYTES = 16 << 20
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def stop_before_record(
     pos: int, end: int, n: int, cap: int, header_bytes: int, need: int
 ) -> tuple[int, int]:
