@@ -6,15 +6,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from rdbev_data.radar import BadReason, ParsedDatagrams, crc16_batch
+from rdbev_data.radar import (
+    AppProtocol,
+    BadReason,
+    DebugFlag,
+    ParsedDatagrams,
+    TransportFlag,
+    crc16_batch,
+)
 from rdbev_data.radar._headers import (
     DEBUG_HEADER_SIZE,
     MIN_TRANSPORT_HEADER,
     PORT_HEADER_SIZE,
     START_BYTE,
-    AppProtocol,
-    DebugFlag,
-    TransportFlag,
 )
 
 
