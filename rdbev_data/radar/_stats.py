@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, overload
 
 from ._bulk import BAD_REASONS
 from ._headers import PORT_ID_CUBE, PORT_ID_FOOTER, PORT_ID_TARGET_LIST, AppProtocol
@@ -147,8 +147,14 @@ class _Total:
     def __set_name__(self, owner: type, name: str) -> None:
         self.name = name
 
-    def __get__(self, stats: AssemblyStats, owner: type | None = None) -> int:
-        return stats._total(self.name)
+    @overload
+    def __get__(self, stats: None, owner: type) -> _Total: ...
+
+    @overload
+    def __get__(self, stats: AssemblyStats, owner: type | None = None) -> int: ...
+
+    def __get__(self, stats: AssemblyStats | None, owner: type | None = None) -> int | _Total:
+        return self if stats is None else stats._total(self.name)
 
     def __set__(self, stats: AssemblyStats, value: int) -> None:
         raise AttributeError(

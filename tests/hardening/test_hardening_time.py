@@ -91,22 +91,22 @@ def _gaps(report: dict, sensor: str) -> list[dict]:
     return report["recordings"][0]["gaps"][sensor]
 
 
-def test_missing_radar_stretch_is_reported_as_a_gap(tmp_path) -> None:
-    radar, lidar = CASES["radar missing 0.55-1.1 s"]
+@pytest.mark.parametrize(
+    ("case", "sensor", "other", "gap_and_missing"),
+    [
+        ("radar missing 0.55-1.1 s", "radar", "lidar", (RADAR[9], RADAR[20], 10)),
+        ("lidar missing 0.5-1.2 s", "lidar", "radar", (LIDAR[4], LIDAR[12], 7)),
+    ],
+)
+def test_missing_stretch_is_reported_as_a_gap(
+    tmp_path, case: str, sensor: str, other: str, gap_and_missing: tuple[int, int, int]
+) -> None:
+    radar, lidar = CASES[case]
     log = hl.write_timed_log(tmp_path / "drive.mcap", "mcap", radar, lidar)
     report = _ingest(log, tmp_path, "ds")
-    (gap,) = _gaps(report, "radar")
-    assert (gap["start_ns"], gap["end_ns"], gap["missing_frames"]) == (RADAR[9], RADAR[20], 10)
-    assert _gaps(report, "lidar") == []
-
-
-def test_missing_lidar_stretch_is_reported_as_a_gap(tmp_path) -> None:
-    radar, lidar = CASES["lidar missing 0.5-1.2 s"]
-    log = hl.write_timed_log(tmp_path / "drive.mcap", "mcap", radar, lidar)
-    report = _ingest(log, tmp_path, "ds")
-    (gap,) = _gaps(report, "lidar")
-    assert (gap["start_ns"], gap["end_ns"], gap["missing_frames"]) == (LIDAR[4], LIDAR[12], 7)
-    assert _gaps(report, "radar") == []
+    (gap,) = _gaps(report, sensor)
+    assert (gap["start_ns"], gap["end_ns"], gap["missing_frames"]) == gap_and_missing
+    assert _gaps(report, other) == []
 
 
 def test_clock_jump_ahead_shows_as_gaps_of_both_sensors(tmp_path) -> None:
