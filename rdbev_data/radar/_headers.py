@@ -127,6 +127,18 @@ class SmsHeader:
     segmentation: int | None = None
 
 
+def _need(
+    payload: bytes | bytearray | memoryview, offset: int, size: int, where: str, what: str
+) -> None:
+    """A :class:`DecodeError` starting ``where:`` unless the ``size``-byte ``what`` at
+    ``offset`` lies inside ``payload``."""
+    if len(payload) < offset + size:
+        raise DecodeError(
+            f"{where}: payload of {len(payload)} bytes ends before the "
+            f"{size}-byte {what} at offset {offset}"
+        )
+
+
 def _check_range(name: str, value: int, lo: int, hi: int) -> None:
     if not lo <= value <= hi:
         raise EncodeError(f"{name} {value!r} does not fit its field; use {lo}..{hi}")
@@ -244,11 +256,7 @@ class DebugHeader:
 
 
 def parse_debug_header(payload: bytes | bytearray | memoryview, offset: int = 0) -> DebugHeader:
-    if len(payload) < offset + DEBUG_HEADER_SIZE:
-        raise DecodeError(
-            f"debug header: payload of {len(payload)} bytes ends before the "
-            f"{DEBUG_HEADER_SIZE}-byte debug header at offset {offset}"
-        )
+    _need(payload, offset, DEBUG_HEADER_SIZE, "debug header", "debug header")
     frame_counter, flags, delay = struct.unpack_from(">IBB", payload, offset)
     return DebugHeader(frame_counter, flags, delay)
 
@@ -285,11 +293,7 @@ class PortHeader:
 
 def parse_port_header(payload: bytes | bytearray | memoryview, offset: int = 0) -> PortHeader:
     """Parse a port header; the endianness byte must be 1 (big) or 2 (little)."""
-    if len(payload) < offset + PORT_HEADER_SIZE:
-        raise DecodeError(
-            f"port header: payload of {len(payload)} bytes ends before the "
-            f"{PORT_HEADER_SIZE}-byte port header at offset {offset}"
-        )
+    _need(payload, offset, PORT_HEADER_SIZE, "port header", "port header")
     header = PortHeader(*struct.unpack_from(_PORT_FMT, payload, offset))
     if header.body_endianness not in (1, 2):
         raise DecodeError(
@@ -371,11 +375,7 @@ class CubeHeader:
 def parse_cube_header(
     payload: bytes | bytearray | memoryview, offset: int = 0, *, little_endian: bool = False
 ) -> CubeHeader:
-    if len(payload) < offset + CUBE_HEADER_SIZE:
-        raise DecodeError(
-            f"cube header: payload of {len(payload)} bytes ends before the "
-            f"{CUBE_HEADER_SIZE}-byte cube header at offset {offset}"
-        )
+    _need(payload, offset, CUBE_HEADER_SIZE, "cube header", "cube header")
     fmt = ("<" if little_endian else ">") + _CUBE_FMT
     return CubeHeader(*struct.unpack_from(fmt, payload, offset))
 
@@ -389,11 +389,7 @@ def parse_bin_properties(
     payload: bytes | bytearray | memoryview, offset: int = 0, *, little_endian: bool = False
 ) -> BinProperties:
     """Footer bin properties: speed per bin, range per bin, bins per speed (3 x f32)."""
-    if len(payload) < offset + FOOTER_BODY_SIZE:
-        raise DecodeError(
-            f"footer: payload of {len(payload)} bytes ends before the "
-            f"{FOOTER_BODY_SIZE}-byte bin properties at offset {offset}"
-        )
+    _need(payload, offset, FOOTER_BODY_SIZE, "footer", "bin properties")
     speed, rng, bins = struct.unpack_from(("<" if little_endian else ">") + "fff", payload, offset)
     return BinProperties(speed_per_bin_mps=speed, range_per_bin_m=rng, bins_per_speed=bins)
 
