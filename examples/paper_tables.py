@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from rdbev_cli._common import rename_options
+from rdbev_cli import rename_options
 
 from rdbev_data.errors import RdbevError
 

@@ -26,7 +26,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from rdbev_cli._common import rename_options
+from rdbev_cli import rename_options
 
 from rdbev_data.demo import BASELINES, DemoOptions, run_demo
 from rdbev_data.errors import RdbevError

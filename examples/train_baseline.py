@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from rdbev_cli._common import rename_options
+from rdbev_cli import rename_options
 
 from rdbev_data.errors import RdbevError
 
