@@ -131,7 +131,7 @@ def command(
         amp=amp,
         augment=augment,
         device=device,
-        workers=loader_workers,
+        loader_workers=loader_workers,
         resume=resume,
         progress=not no_progress,
         storage_options=options,

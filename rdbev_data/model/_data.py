@@ -28,6 +28,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,10 @@ __all__ = [
     "cube_to_input",
     "labels_to_targets",
 ]
+
+# The release that drops ``workers=`` where it meant DataLoader processes (the CLI's
+# old spellings go in the same release).
+WORKERS_REMOVED_IN = "0.3"
 
 
 class EmptySplitError(ModelError):
@@ -273,31 +278,59 @@ class RdBevFrames(Dataset):
         return state
 
 
+def loader_workers_arg(where: str, loader_workers: int, workers: int | None = None) -> int:
+    """The DataLoader process count ``loader_workers`` given to function ``where``,
+    checked (>= 0).  ``workers`` is its old name there, still accepted until
+    :data:`WORKERS_REMOVED_IN` with a :class:`DeprecationWarning` (``workers`` means task
+    processes everywhere else); giving both is an error."""
+    if workers is not None:
+        if loader_workers:
+            raise ModelError(
+                f"{where}: workers = {workers!r} is the old name of loader_workers = "
+                f"{loader_workers!r}; give loader_workers only"
+            )
+        warnings.warn(
+            f"{where}(workers=...) is deprecated for DataLoader processes; use "
+            f"loader_workers=... (workers= is removed in {WORKERS_REMOVED_IN})",
+            DeprecationWarning,
+            stacklevel=3,  # the caller of ``where``
+        )
+        loader_workers = workers
+    if isinstance(loader_workers, bool) or not isinstance(loader_workers, int):
+        raise ModelError(f"loader_workers = {loader_workers!r} must be an integer >= 0")
+    if loader_workers < 0:
+        raise ModelError(f"loader_workers = {loader_workers!r} must be >= 0")
+    return loader_workers
+
+
 def batch_loader(
     frames: RdBevFrames,
     batch_size: int,
     *,
     sampler: Sampler[int] | None = None,
-    workers: int = 0,
+    loader_workers: int = 0,
     pin_memory: bool = False,
     worker_init_fn: Any = None,
     generator: torch.Generator | None = None,
+    workers: int | None = None,
 ) -> DataLoader:
     """A DataLoader yielding batches of ``frames`` (dicts of batched tensors), in
     ``sampler`` order (default: dataset order), the last batch possibly smaller.
 
-    Each batch is read by one ``frames[indices]`` call straight into its (in workers:
-    shared-memory) buffers.  Workers decode with one blosc thread each; then
-    ``worker_init_fn(worker_id)`` runs.
+    Each batch is read by one ``frames[indices]`` call straight into its (in
+    ``loader_workers`` DataLoader processes: shared-memory) buffers.  Those processes
+    decode with one blosc thread each; then ``worker_init_fn(worker_id)`` runs.
+    ``workers`` is the deprecated name of ``loader_workers``.
     """
+    loader_workers = loader_workers_arg("batch_loader", loader_workers, workers)
     order = sampler if sampler is not None else range(len(frames))
     return _Loader(
         frames,
         sampler=BatchSampler(order, batch_size, drop_last=False),  # type: ignore[arg-type]
         batch_size=None,
-        num_workers=workers,
+        num_workers=loader_workers,
         pin_memory=pin_memory,
-        persistent_workers=workers > 0,
+        persistent_workers=loader_workers > 0,
         worker_init_fn=functools.partial(_init_worker, worker_init_fn),
         generator=generator,
     )

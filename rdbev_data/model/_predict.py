@@ -26,7 +26,7 @@ import torch
 from ..errors import ModelError
 from ._checkpoint import Checkpoint, file_sha256, load_checkpoint
 from ._config import ModelConfig
-from ._data import RdBevFrames
+from ._data import RdBevFrames, loader_workers_arg
 from ._network import build_model
 from ._progress import StepProgress
 from ._train import _loader, resolve_amp, resolve_device
@@ -94,6 +94,7 @@ def predict(
 
     if batch_size < 1:
         raise ModelError(f"batch_size = {batch_size!r} must be >= 1")
+    loader_workers = loader_workers_arg("predict", loader_workers)
     ckpt = load_checkpoint(run_dir)
     mcfg = ckpt.model_config
     frames = RdBevFrames(

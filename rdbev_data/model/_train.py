@@ -29,7 +29,7 @@ from ..errors import ModelError
 from ._augment import mirror_batch, mirror_check
 from ._checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
 from ._config import DEFAULT_INPUT_NORM, TrainConfig, model_config
-from ._data import EmptySplitError, RdBevFrames, batch_loader
+from ._data import EmptySplitError, RdBevFrames, batch_loader, loader_workers_arg
 from ._loss import masked_focal_loss
 from ._metrics import StreamingAP
 from ._network import build_model, count_parameters
@@ -117,7 +117,7 @@ def _epoch_seed(seed: int, epoch: int) -> int:
 def _loader(
     dataset: RdBevFrames,
     batch_size: int,
-    workers: int,
+    loader_workers: int,
     device: torch.device,
     sampler: Any = None,
     seed: int = 0,
@@ -126,7 +126,7 @@ def _loader(
         dataset,
         batch_size,
         sampler=sampler,
-        workers=workers,
+        loader_workers=loader_workers,
         pin_memory=device.type == "cuda",
         worker_init_fn=_seed_worker,
         generator=torch.Generator().manual_seed(seed),
@@ -193,10 +193,11 @@ def train(
     augment: str | None = None,
     config: TrainConfig | None = None,
     device: str = "auto",
-    workers: int = 0,
+    loader_workers: int = 0,
     resume: bool = False,
     progress: bool = True,
     storage_options: dict[str, Any] | None = None,
+    workers: int | None = None,
 ) -> TrainResult:
     """Train the model on the "train" split of ``dataset`` (labels at ``res_m``) into ``run_dir``.
 
@@ -207,11 +208,13 @@ def train(
     ``chirps`` is any selection of the dataset's chirp labels (``"AB"``, ``"A,C"``).  ``config`` is a base :class:`TrainConfig`
     that ``epochs``, ``batch_size``, ``lr``, ``seed``, ``amp`` and ``augment`` override.
     Validation uses the "val" split when it has frames (else val_ap is None).
+    ``loader_workers`` DataLoader processes read the frames (0: this process);
+    ``workers`` is its deprecated name (from 0.3 it will mean task processes, as in
+    :func:`~rdbev_data.model.predict`).
     """
+    loader_workers = loader_workers_arg("train", loader_workers, workers)
     run_dir = Path(run_dir)
     ckpt_file = run_dir / CHECKPOINT_NAME
-    if workers < 0:
-        raise ModelError(f"workers = {workers!r} must be >= 0")
     resume_from: dict[str, Any] | None = None
     ckpt = None
     if resume:
@@ -314,12 +317,14 @@ def train(
     train_loader = _loader(
         train_set,
         tcfg.batch_size,
-        workers,
+        loader_workers,
         dev,
         RandomSampler(train_set, generator=shuffle_gen),
         tcfg.seed,
     )
-    val_loader = _loader(val_set, tcfg.batch_size, workers, dev) if val_set is not None else None
+    val_loader = (
+        _loader(val_set, tcfg.batch_size, loader_workers, dev) if val_set is not None else None
+    )
     n_params = count_parameters(model)
     amp_name = "none" if amp_dtype is None else str(amp_dtype).removeprefix("torch.")
     run_info = {

@@ -139,7 +139,10 @@ def test_batched_reads_equal_single_items(dataset: Path) -> None:
     g = torch.Generator().manual_seed(5)
     shuffled = list(
         batch_loader(
-            frames, 4, workers=2, sampler=torch.utils.data.RandomSampler(frames, generator=g)
+            frames,
+            4,
+            loader_workers=2,
+            sampler=torch.utils.data.RandomSampler(frames, generator=g),
         )
     )
     order = torch.cat([b["index"] for b in shuffled]).tolist()
@@ -159,7 +162,7 @@ def test_worker_batches_are_one_shared_block_and_user_init_runs(
 ) -> None:
     frames = RdBevFrames(dataset, "train", 0.5)
     init = functools.partial(_record_worker, tmp_path)
-    for batch in batch_loader(frames, 4, workers=2, worker_init_fn=init):
+    for batch in batch_loader(frames, 4, loader_workers=2, worker_init_fn=init):
         assert len({t.untyped_storage().data_ptr() for t in batch.values()}) == 1
         assert batch["rd"].is_shared()
         want = frames[batch["index"].tolist()]
@@ -171,6 +174,17 @@ def test_worker_batches_are_one_shared_block_and_user_init_runs(
         "worker-0": "False",
         "worker-1": "False",
     }
+
+
+def test_batch_loader_workers_is_the_old_name_of_loader_workers(dataset: Path) -> None:
+    frames = RdBevFrames(dataset, "train", 0.5)
+    assert batch_loader(frames, 4, loader_workers=1).num_workers == 1
+    with pytest.warns(DeprecationWarning, match=r"batch_loader\(workers=\.\.\.\) is deprecated"):
+        assert batch_loader(frames, 4, workers=1).num_workers == 1
+    with pytest.raises(ModelError, match="loader_workers = -1 must be >= 0"):
+        batch_loader(frames, 4, loader_workers=-1)
+    with pytest.raises(ModelError, match="loader_workers = True must be an integer"):
+        batch_loader(frames, 4, loader_workers=True)
 
 
 def test_without_labels(dataset: Path) -> None:

@@ -190,8 +190,8 @@ def test_train_errors(dataset: Path, tmp_path: Path) -> None:
     val_only = make_dataset(tmp_path / "val-only.zarr", sequences={"v": ("val", 2)})
     with pytest.raises(ModelError, match="split 'train' has no frames"):
         train(val_only, tmp_path / "r2", epochs=1, **FAST)
-    with pytest.raises(ModelError, match="workers = -1"):
-        train(dataset, tmp_path / "r3", workers=-1, **FAST)
+    with pytest.raises(ModelError, match="loader_workers = -1 must be >= 0"):
+        train(dataset, tmp_path / "r3", loader_workers=-1, **FAST)
     with pytest.raises(ModelError, match="epochs = 0"):
         train(dataset, tmp_path / "r3", epochs=0, **FAST)
     with pytest.raises(ModelError, match="no checkpoint here"):
@@ -204,6 +204,37 @@ def test_train_errors(dataset: Path, tmp_path: Path) -> None:
     other = make_dataset(tmp_path / "other.zarr")
     with pytest.raises(ModelError, match="was trained on dataset"):
         train(other, tmp_path / "r5", resume=True, **FAST)
+
+
+def test_train_workers_is_the_old_name_of_loader_workers(
+    dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    counts: list[int] = []
+
+    def loader(dataset: RdBevFrames, batch_size: int, loader_workers: int, *rest: object) -> None:
+        counts.append(loader_workers)
+        raise ModelError("stop before training")
+
+    monkeypatch.setattr(train_module, "_loader", loader)
+    with pytest.raises(ModelError, match="stop before training"):
+        train(dataset, tmp_path / "new", loader_workers=2, epochs=1, **FAST)
+    with (
+        pytest.warns(
+            DeprecationWarning, match=r"train\(workers=\.\.\.\) is deprecated.*use loader_workers="
+        ),
+        pytest.raises(ModelError, match="stop before training"),
+    ):
+        train(dataset, tmp_path / "old", workers=2, epochs=1, **FAST)
+    assert counts == [2, 2]
+    with (
+        pytest.warns(DeprecationWarning),
+        pytest.raises(ModelError, match="loader_workers = -1 must be >= 0"),
+    ):
+        train(dataset, tmp_path / "old", workers=-1, **FAST)
+    with pytest.raises(
+        ModelError, match="old name of loader_workers = 1; give loader_workers only"
+    ):
+        train(dataset, tmp_path / "both", workers=2, loader_workers=1, **FAST)
 
 
 def test_bad_checkpoints(dataset: Path, tmp_path: Path) -> None:
