@@ -22,6 +22,7 @@ from ..errors import ModelError
 TORCH_MISSING = "the model needs the torch extra: pip install 'rdbev-data[torch]'"
 
 # The one table of this package's public names: private module -> (needs torch, names).
+# The private modules keep no ``__all__`` of their own: this is the list.
 _MODULES: dict[str, tuple[bool, tuple[str, ...]]] = {
     "_config": (
         False,

@@ -13,8 +13,6 @@ import torch
 from ..errors import ModelError
 from ._config import RD_ABLATIONS
 
-__all__ = ["apply_input_ablation"]
-
 
 def apply_input_ablation(
     x: torch.Tensor,

@@ -19,9 +19,6 @@ import math
 import torch
 
 from ..config import GridSpec, RigConfig
-from ._config import AUGMENTS
-
-__all__ = ["AUGMENTS", "mirror_batch", "mirror_check"]
 
 # How far from the mirror-symmetric mounting a rig may be for the mirror to be used:
 # a lateral offset of a quarter cell and half a degree of yaw move a target at 60 m by

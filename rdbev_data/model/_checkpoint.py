@@ -23,16 +23,6 @@ import torch
 from ..errors import ModelError
 from ._config import ModelConfig, TrainConfig
 
-__all__ = [
-    "CHECKPOINT_FORMAT",
-    "CHECKPOINT_NAME",
-    "Checkpoint",
-    "checkpoint_path",
-    "file_sha256",
-    "load_checkpoint",
-    "save_checkpoint",
-]
-
 CHECKPOINT_FORMAT = "rdbev-checkpoint"
 CHECKPOINT_VERSION = 1
 CHECKPOINT_NAME = "checkpoint.pt"

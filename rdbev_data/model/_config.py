@@ -28,22 +28,6 @@ from typing import Any
 from ..config import GridSpec, RadarConfig, format_res, parse_chirps
 from ..errors import ConfigError, ModelError
 
-__all__ = [
-    "AMP_MODES",
-    "AUGMENTS",
-    "CHIRP_MODES",
-    "DEFAULT_INPUT_NORM",
-    "INPUT_NORMS",
-    "LIFTS",
-    "PRESETS",
-    "RD_ABLATIONS",
-    "ModelConfig",
-    "RadarGeometry",
-    "TrainConfig",
-    "grid_for_res",
-    "model_config",
-]
-
 # The chirp selections of the paper's A/B waveform; any comma-separated subset of the
 # rig's chirp labels ("A,C") is accepted too (:func:`rdbev_data.config.parse_chirps`).
 CHIRP_MODES = ("A", "B", "AB")
@@ -60,54 +44,32 @@ AUGMENTS = ("none", "mirror")
 # "rms" would give a noise cell the same beam power as a target.
 DEFAULT_INPUT_NORM = {"polar": "frame", "learned": "rms"}
 
-# Channel widths per preset and lift.  "default" is the paper's model size (about 3.2M
-# trainable parameters, pinned by a test for both lifts); "tiny" trains on a CPU in
-# minutes.  The learned lift's RD encoder halves Doppler at every stage but range only
-# twice (200 gates -> 50 rows of about 1.2 m), and a dense per-range-row projection gives
-# ``projection_channels`` features at each of the W / 4 lateral positions.
-_LEARNED_LAYOUT: dict[str, Any] = {
-    "range_strides": (2, 2, 1, 1, 1),
-    "projection_channels": 16,
-    "bev_start_div": 4,
-}
-PRESETS: dict[str, dict[str, dict[str, Any]]] = {
-    "default": {
-        "polar": {
-            "n_azimuth": 48,
-            "doppler_features": 8,
-            "polar_channels": (64, 128, 160),
-            "bev_channels": (64, 176, 288),
-            "bev_full_convs": 2,
-        },
-        "learned": {
-            "mix_channels": 32,
-            "feature_channels": 32,
-            "fused_channels": 48,
-            "encoder_channels": (48, 96, 128, 192),
-            "latent_channels": 224,
-            "decoder_channels": (160, 128, 64, 32),
-            "refine_blocks": 2,
-            **_LEARNED_LAYOUT,
-        },
+# Channel widths per preset and lift (the ModelConfig fields each lift's preset sets).
+# "default" is the paper's model size (about 3.2M trainable parameters, pinned by a test
+# for both lifts); "tiny", which trains on a CPU in minutes, is ModelConfig's own defaults
+# of those fields (PRESETS below the class).  The learned lift's RD encoder halves
+# Doppler at every stage but range only twice (200 gates -> 50 rows of about 1.2 m), and
+# a dense per-range-row projection gives ``projection_channels`` features at each of the
+# W / 4 lateral positions.
+_DEFAULT_PRESET: dict[str, dict[str, Any]] = {
+    "polar": {
+        "n_azimuth": 48,
+        "doppler_features": 8,
+        "polar_channels": (64, 128, 160),
+        "bev_channels": (64, 176, 288),
+        "bev_full_convs": 2,
     },
-    "tiny": {
-        "polar": {
-            "n_azimuth": 32,
-            "doppler_features": 4,
-            "polar_channels": (24, 24, 24),
-            "bev_channels": (12, 24, 48),
-            "bev_full_convs": 1,
-        },
-        "learned": {
-            "mix_channels": 8,
-            "feature_channels": 8,
-            "fused_channels": 12,
-            "encoder_channels": (16, 24, 32, 48),
-            "latent_channels": 64,
-            "decoder_channels": (48, 32, 16, 8),
-            "refine_blocks": 1,
-            **_LEARNED_LAYOUT,
-        },
+    "learned": {
+        "mix_channels": 32,
+        "feature_channels": 32,
+        "fused_channels": 48,
+        "encoder_channels": (48, 96, 128, 192),
+        "latent_channels": 224,
+        "decoder_channels": (160, 128, 64, 32),
+        "refine_blocks": 2,
+        "range_strides": (2, 2, 1, 1, 1),
+        "projection_channels": 16,
+        "bev_start_div": 4,
     },
 }
 
@@ -303,6 +265,16 @@ class ModelConfig:
                 "before the polar lift; train the model again with this version"
             )
         return _from_plain(cls, data, "model config")
+
+
+_FIELD_DEFAULTS = {f.name: f.default for f in dataclasses.fields(ModelConfig)}
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "default": _DEFAULT_PRESET,
+    "tiny": {
+        lift: {name: _FIELD_DEFAULTS[name] for name in widths}
+        for lift, widths in _DEFAULT_PRESET.items()
+    },
+}
 
 
 def _plain(value: Any) -> Any:

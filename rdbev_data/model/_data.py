@@ -43,14 +43,6 @@ from ..config import GridSpec, RigConfig, format_res
 from ..errors import LabelError, ModelError, RdbevError
 from ._config import grid_for_res
 
-__all__ = [
-    "EmptySplitError",
-    "RdBevFrames",
-    "batch_loader",
-    "cube_to_input",
-    "labels_to_targets",
-]
-
 # The release that drops ``workers=`` where it meant DataLoader processes (the CLI's
 # old spellings go in the same release).
 WORKERS_REMOVED_IN = "0.3"

@@ -17,8 +17,6 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["masked_focal_loss"]
-
 
 def masked_focal_loss(
     logits: torch.Tensor,

@@ -42,6 +42,7 @@ Every conv is followed by GroupNorm and SiLU (GroupNorm because batches are smal
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 import torch
 import torch.nn.functional as F
@@ -49,16 +50,6 @@ from torch import nn
 
 from ._ablation import apply_input_ablation
 from ._config import ModelConfig
-
-__all__ = [
-    "NORM_EPS",
-    "PRIOR_P",
-    "ConvBlock",
-    "LearnedLiftNet",
-    "build_model",
-    "count_parameters",
-    "normalize_rd",
-]
 
 NORM_EPS = 1e-6
 # Prior occupancy probability for the head's bias (as in the focal-loss paper): the first
@@ -127,7 +118,29 @@ class ResidualBlock(nn.Module):
         return F.silu(x + self.norm2(self.conv2(self.conv1(x))))
 
 
-class LearnedLiftNet(nn.Module):
+class LiftNet(nn.Module):
+    """What both lifts share: the :class:`ModelConfig` they are built from, which must
+    name the subclass's ``lift``, and the occupancy head."""
+
+    lift: ClassVar[str]
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        if config.lift != self.lift:
+            raise ValueError(f"{type(self).__name__} needs lift {self.lift!r}, got {config.lift!r}")
+        self.config = config
+
+    @staticmethod
+    def occupancy_head(width: int) -> nn.Conv2d:
+        """A 1x1 conv from ``width`` channels to one logit per cell, its bias at the prior
+        :data:`PRIOR_P`."""
+        head = nn.Conv2d(width, 1, 1)
+        if head.bias is not None:
+            nn.init.constant_(head.bias, -math.log((1 - PRIOR_P) / PRIOR_P))
+        return head
+
+
+class LearnedLiftNet(LiftNet):
     """RD cube -> BEV occupancy logits with the paper's learned projection; see the module
     docstring for the layers.
 
@@ -135,11 +148,10 @@ class LearnedLiftNet(nn.Module):
     (H, W) = ``config.grid.shape``.
     """
 
+    lift = "learned"
+
     def __init__(self, config: ModelConfig) -> None:
-        super().__init__()
-        if config.lift != "learned":
-            raise ValueError(f"LearnedLiftNet needs lift 'learned', got {config.lift!r}")
-        self.config = config
+        super().__init__(config)
         c = config
         self.mix = nn.Conv2d(2 * c.n_rx, c.mix_channels, 1)
         self.extractor = nn.Sequential(
@@ -187,9 +199,7 @@ class LearnedLiftNet(nn.Module):
             self.decoder.append(nn.Sequential(ConvBlock(width, out), ConvBlock(out, out)))
             width = out
         self.refine = nn.Sequential(*[ResidualBlock(width) for _ in range(c.refine_blocks)])
-        self.head = nn.Conv2d(width, 1, 1)
-        if self.head.bias is not None:
-            nn.init.constant_(self.head.bias, -math.log((1 - PRIOR_P) / PRIOR_P))
+        self.head = self.occupancy_head(width)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         c = self.config

@@ -42,8 +42,6 @@ Every convolution is followed by GroupNorm and SiLU.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -54,9 +52,7 @@ from ..errors import ModelError
 from ..labels import radar_polar_grid
 from ._ablation import apply_input_ablation
 from ._config import ModelConfig
-from ._network import PRIOR_P, ConvBlock, normalize_rd
-
-__all__ = ["POWER_EPS", "PolarLiftNet", "beam_angles_deg"]
+from ._network import ConvBlock, LiftNet, normalize_rd
 
 POWER_EPS = 1e-4
 """Added to the beam power (in units of the frame's mean cell power) before the log."""
@@ -97,7 +93,7 @@ def _lift_tensors(config: ModelConfig) -> tuple[torch.Tensor, torch.Tensor]:
     return grid, torch.from_numpy(extra)[None]
 
 
-class PolarLiftNet(nn.Module):
+class PolarLiftNet(LiftNet):
     """RD cube -> BEV occupancy logits through beams and a polar lift (module docstring).
 
     ``forward(x)``: x float (B, n_chirps, 2 n_rx, R, D) -> logits float (B, H, W) with
@@ -108,11 +104,10 @@ class PolarLiftNet(nn.Module):
     geometry: torch.Tensor
     chirp_index: torch.Tensor
 
+    lift = "polar"
+
     def __init__(self, config: ModelConfig) -> None:
-        super().__init__()
-        if config.lift != "polar":
-            raise ValueError(f"PolarLiftNet needs lift 'polar', got {config.lift!r}")
-        self.config = config
+        super().__init__(config)
         c = config
         k = c.n_azimuth
         self.mix = nn.Conv2d(2 * c.n_rx, 2 * k, 1, bias=False)
@@ -146,9 +141,7 @@ class PolarLiftNet(nn.Module):
             ConvBlock(half + full, full),
             *[ConvBlock(full, full) for _ in range(c.bev_full_convs - 1)],
         )
-        self.head = nn.Conv2d(full, 1, 1)
-        if self.head.bias is not None:
-            nn.init.constant_(self.head.bias, -math.log((1 - PRIOR_P) / PRIOR_P))
+        self.head = self.occupancy_head(full)
         self.register_buffer(
             "chirp_index", torch.tensor(c.chirp_indices, dtype=torch.long), persistent=False
         )

@@ -29,12 +29,10 @@ from ._config import ModelConfig
 from ._data import RdBevFrames, loader_workers_arg
 from ._network import build_model
 from ._progress import StepProgress
-from ._train import _loader, resolve_amp, resolve_device
+from ._train import _loader, _Net, resolve_amp, resolve_device
 
 if TYPE_CHECKING:
     from ..eval.predictions import SequenceTarget
-
-__all__ = ["predict"]
 
 
 @dataclass(frozen=True)
@@ -50,16 +48,6 @@ class _PredictJob:
     amp: str
     batch_size: int
     loader_workers: int
-
-
-@dataclass(frozen=True)
-class _Net:
-    """A model ready for inference on ``device``."""
-
-    model: torch.nn.Module
-    config: ModelConfig
-    device: torch.device
-    amp_dtype: torch.dtype | None
 
 
 def predict(
@@ -227,14 +215,7 @@ def _write_sequence(
 def _frame_probs(net: _Net, loader: Any, bar: StepProgress) -> Iterator[np.ndarray]:
     """float16 (H, W) probabilities per frame, in loader order."""
     for batch in loader:
-        x = batch["rd"].to(net.device, non_blocking=True)
-        with torch.autocast(
-            device_type=net.device.type,
-            dtype=net.amp_dtype or torch.float32,
-            enabled=net.amp_dtype is not None,
-        ):
-            logits = net.model(x).float()
-        yield from torch.sigmoid(logits).to(torch.float16).cpu().numpy()
+        yield from torch.sigmoid(net.logits(batch["rd"])).to(torch.float16).cpu().numpy()
         bar.advance()
 
 

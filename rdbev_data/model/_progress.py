@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from types import TracebackType
 from typing import Any
 
 from rich.console import Console
@@ -14,8 +13,6 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
-
-__all__ = ["StepProgress"]
 
 
 class StepProgress:
@@ -39,17 +36,12 @@ class StepProgress:
                 console=self.console,
                 transient=False,
             )
-            self._progress.__enter__()
+            self._progress.start()
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc: object) -> None:
         if self._progress is not None:
-            self._progress.__exit__(exc_type, exc, tb)
+            self._progress.stop()
             self._progress = None
 
     def start(self, title: str, total: int) -> None:

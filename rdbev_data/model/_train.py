@@ -28,14 +28,12 @@ from .. import __version__
 from ..errors import ModelError
 from ._augment import mirror_batch, mirror_check
 from ._checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
-from ._config import DEFAULT_INPUT_NORM, TrainConfig, model_config
+from ._config import DEFAULT_INPUT_NORM, ModelConfig, TrainConfig, model_config
 from ._data import EmptySplitError, RdBevFrames, batch_loader, loader_workers_arg
 from ._loss import masked_focal_loss
 from ._metrics import StreamingAP
 from ._network import build_model, count_parameters
 from ._progress import StepProgress
-
-__all__ = ["TrainResult", "resolve_amp", "resolve_device", "train"]
 
 HISTORY_NAME = "history.json"
 
@@ -65,6 +63,25 @@ class TrainResult:
             "amp": self.amp,
             "history": self.history,
         }
+
+
+@dataclass(frozen=True)
+class _Net:
+    """A model on ``device``, run under autocast to ``amp_dtype`` (None: float32)."""
+
+    model: torch.nn.Module
+    config: ModelConfig
+    device: torch.device
+    amp_dtype: torch.dtype | None
+
+    def logits(self, x: torch.Tensor) -> torch.Tensor:
+        """float32 logits (B, H, W) of the input batch ``x`` (moved to the device)."""
+        with torch.autocast(
+            device_type=self.device.type,
+            dtype=self.amp_dtype or torch.float32,
+            enabled=self.amp_dtype is not None,
+        ):
+            return self.model(x.to(self.device, non_blocking=True)).float()
 
 
 def resolve_device(name: str | torch.device = "auto") -> torch.device:
@@ -325,6 +342,7 @@ def train(
     val_loader = (
         _loader(val_set, tcfg.batch_size, loader_workers, dev) if val_set is not None else None
     )
+    net = _Net(model, mcfg, dev, amp_dtype)
     n_params = count_parameters(model)
     amp_name = "none" if amp_dtype is None else str(amp_dtype).removeprefix("torch.")
     run_info = {
@@ -348,7 +366,7 @@ def train(
             for batch in train_loader:
                 if tcfg.augment == "mirror":
                     batch = _mirrored(batch, augment_gen, mcfg.n_rx)
-                loss = _train_step(model, batch, optimizer, scaler, tcfg, dev, amp_dtype)
+                loss = _train_step(net, batch, optimizer, scaler, tcfg)
                 if not math.isfinite(loss):
                     raise ModelError(
                         f"loss became {loss!r} at epoch {epoch + 1} step {global_step + 1}; "
@@ -365,7 +383,7 @@ def train(
                 "steps": len(losses),
             }
             if val_loader is not None:
-                record.update(evaluate(model, val_loader, dev, amp_dtype, tcfg))
+                record.update(evaluate(net, val_loader, tcfg))
             else:
                 record.update(val_loss=None, val_ap=None)
             record["time_s"] = round(time.perf_counter() - t0, 3)
@@ -430,22 +448,17 @@ def _mirrored(
 
 
 def _train_step(
-    model: torch.nn.Module,
+    net: _Net,
     batch: dict[str, torch.Tensor],
     optimizer: torch.optim.Optimizer,
     scaler: Any,
     tcfg: TrainConfig,
-    dev: torch.device,
-    amp_dtype: torch.dtype | None,
 ) -> float:
-    x = batch["rd"].to(dev, non_blocking=True)
-    target = batch["target"].to(dev, non_blocking=True)
-    sup = batch["sup"].to(dev, non_blocking=True)
-    with torch.autocast(
-        device_type=dev.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None
-    ):
-        logits = model(x)
-    loss = masked_focal_loss(logits.float(), target, sup, tcfg.focal_alpha, tcfg.focal_gamma)
+    model = net.model
+    logits = net.logits(batch["rd"])
+    target = batch["target"].to(net.device, non_blocking=True)
+    sup = batch["sup"].to(net.device, non_blocking=True)
+    loss = masked_focal_loss(logits, target, sup, tcfg.focal_alpha, tcfg.focal_gamma)
     optimizer.zero_grad(set_to_none=True)
     if scaler is not None:
         scaler.scale(loss).backward()
@@ -463,26 +476,16 @@ def _train_step(
 
 
 @torch.no_grad()
-def evaluate(
-    model: torch.nn.Module,
-    loader: DataLoader,
-    dev: torch.device,
-    amp_dtype: torch.dtype | None,
-    tcfg: TrainConfig,
-) -> dict[str, Any]:
+def evaluate(net: _Net, loader: DataLoader, tcfg: TrainConfig) -> dict[str, Any]:
     """Validation focal loss (sum over all M_sup cells / their count) and AP over M_sup
     (float16 probabilities, as the predictions store keeps them)."""
-    model.eval()
+    net.model.eval()
     ap = StreamingAP()
     loss_sum, n_cells = 0.0, 0
     for batch in loader:
-        x = batch["rd"].to(dev, non_blocking=True)
-        with torch.autocast(
-            device_type=dev.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None
-        ):
-            logits = model(x).float()
-        target = batch["target"].to(dev)
-        sup = batch["sup"].to(dev)
+        logits = net.logits(batch["rd"])
+        target = batch["target"].to(net.device)
+        sup = batch["sup"].to(net.device)
         cells = int(sup.sum())
         loss_sum += (
             float(masked_focal_loss(logits, target, sup, tcfg.focal_alpha, tcfg.focal_gamma))
