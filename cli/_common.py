@@ -8,14 +8,17 @@ import errno
 import functools
 import json
 import sys
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
 from rdbev_data.errors import RdbevError
+
+if TYPE_CHECKING:
+    from rich.progress import Progress
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -191,14 +194,25 @@ def res_option(*, required: bool = False, help: str = "Label resolution (m).") -
     )
 
 
+def choice_option(
+    *decls: str, choices: Sequence[str], help: str | None = None, default: str | None = None
+) -> Callable[[F], F]:
+    """An option (click's ``decls``: ``"--format", "fmt"``) taking one of ``choices``; a
+    ``default`` is shown in ``--help`` (None: the option is None when not given, and
+    ``help`` says what the library then takes)."""
+    return click.option(
+        *decls,
+        type=click.Choice(choices),
+        default=default,
+        show_default=default is not None,
+        help=help,
+    )
+
+
 def device_option(func: F) -> F:
     """``--device auto|cpu|cuda``."""
-    return click.option(
-        "--device",
-        type=click.Choice(DEVICES),
-        default="auto",
-        show_default=True,
-        help="auto = CUDA when available.",
+    return choice_option(
+        "--device", choices=DEVICES, default="auto", help="auto = CUDA when available."
     )(func)
 
 
@@ -278,6 +292,32 @@ def text_wanted(json_path: str | None) -> bool:
     return json_path != JSON_STDOUT
 
 
+def progress_bar(label: str = "{task.description}", json_path: str | None = None) -> Progress:
+    """A rich progress bar on stderr to use as a context manager: ``label`` (a format of
+    the task, e.g. ``"{task.description}"``), the bar, done/total and the elapsed time;
+    gone when done, and shown only on a terminal, unless ``--json -`` (``json_path``)
+    owns stdout."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+    )
+
+    console = Console(stderr=True)
+    return Progress(
+        TextColumn(label),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+        disable=not text_wanted(json_path) or not console.is_terminal,
+    )
+
+
 @contextmanager
 def sequence_progress(
     label: str, json_path: str | None
@@ -285,26 +325,9 @@ def sequence_progress(
     """A progress bar on stderr with one row per sequence, ``label SEQ [bar] done/total``,
     shown on a terminal unless ``--json -`` owns stdout.  Yields the
     ``progress(seq_id, done, total)`` callback the library's per-sequence stages take."""
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TaskID,
-        TextColumn,
-        TimeElapsedColumn,
-    )
+    from rich.progress import TaskID
 
-    console = Console(stderr=True)
-    with Progress(
-        TextColumn(f"{label} {{task.description}}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-        disable=not text_wanted(json_path) or not console.is_terminal,
-    ) as bar:
+    with progress_bar(f"{label} {{task.description}}", json_path) as bar:
         tasks: dict[str, TaskID] = {}
 
         def progress(seq_id: str, done: int, total: int) -> None:

@@ -5,18 +5,18 @@ from __future__ import annotations
 from typing import Any
 
 import click
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from rdbev_data.config import SplitConfig, SyncConfig, load_rig, with_radar
 from rdbev_data.ingest import IngestOptions, IngestReport, ingest
 
 from .._common import (
     Command,
+    choice_option,
     echo_report,
     executor_options,
     json_option,
     output_option,
+    progress_bar,
     reports_errors,
 )
 
@@ -74,7 +74,7 @@ def _print_report(report: IngestReport) -> None:
 @click.option(
     "--max-offset-ms", type=float, help="Pairing tolerance (default: half a radar period)."
 )
-@click.option("--anchor", type=click.Choice(["lidar", "radar"]), default="lidar", show_default=True)
+@choice_option("--anchor", choices=("lidar", "radar"), default="lidar")
 @click.option(
     "--radar-time-offset-ms",
     type=float,
@@ -82,11 +82,10 @@ def _print_report(report: IngestReport) -> None:
     "pairing; default: the rig's radar.time_offset_ms, 0 without one). "
     "`rdbev calibrate` estimates it.",
 )
-@click.option(
+@choice_option(
     "--time-source",
-    type=click.Choice(["receive", "header"]),
+    choices=("receive", "header"),
     default="receive",
-    show_default=True,
     help="Frame time: receive/log time or the messages' header stamps.",
 )
 @click.option(
@@ -160,16 +159,7 @@ def command(
         workers=workers,
         scheduler=scheduler,
     )
-    console = Console(stderr=True)
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-        disable=not console.is_terminal,
-    ) as bar:
+    with progress_bar() as bar:
         task = bar.add_task("ingesting recordings", total=len(raw))
 
         def progress(event: str, info: dict[str, Any]) -> None:

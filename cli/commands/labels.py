@@ -10,6 +10,7 @@ from rdbev_data.labels import LabelsReport, build_labels
 
 from .._common import (
     Command,
+    choice_option,
     echo_report,
     executor_options,
     json_option,
@@ -22,10 +23,9 @@ from .._common import (
 @click.command("labels", cls=Command)
 @click.argument("dataset")
 @res_option(required=True, help="Grid resolution in metres, e.g. 0.35.")
-@click.option(
+@choice_option(
     "--ground",
-    type=click.Choice(("height", "plane")),
-    default=None,
+    choices=("height", "plane"),
     help="Ground removal: height threshold (the paper's) or a RANSAC plane. [default: the rig's]",
 )
 @click.option(

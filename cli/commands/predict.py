@@ -8,6 +8,7 @@ from rdbev_data.model import AMP_MODES
 
 from .._common import (
     Command,
+    choice_option,
     device_option,
     echo_report,
     executor_options,
@@ -31,13 +32,7 @@ from .._common import (
 @click.option("--batch-size", type=click.IntRange(min=1), default=8, show_default=True)
 @loader_workers_option
 @executor_options("sequence")
-@click.option(
-    "--amp",
-    type=click.Choice(AMP_MODES),
-    default="none",
-    show_default=True,
-    help="Mixed precision (CUDA only).",
-)
+@choice_option("--amp", choices=AMP_MODES, default="none", help="Mixed precision (CUDA only).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing predictions store there.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 @json_option("a summary")

@@ -6,8 +6,6 @@ import time
 from typing import Any
 
 import click
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from rdbev_data.config import load_rig
 from rdbev_data.sim import (
@@ -23,7 +21,15 @@ from rdbev_data.sim import (
     simulate,
 )
 
-from .._common import Command, echo_report, json_option, reports_errors, workers_option
+from .._common import (
+    Command,
+    choice_option,
+    echo_report,
+    json_option,
+    progress_bar,
+    reports_errors,
+    workers_option,
+)
 
 
 def _print_report(report: SimReport, elapsed_s: float) -> None:
@@ -70,12 +76,11 @@ def _print_report(report: SimReport, elapsed_s: float) -> None:
     "--seconds", type=float, default=10.0, show_default=True, help="Length of each drive."
 )
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of scenes and noise.")
-@click.option(
+@choice_option(
     "--format",
     "fmt",
-    type=click.Choice(FORMATS),
+    choices=FORMATS,
     default="mcap",
-    show_default=True,
     help="Log format (pcap: a folder per drive with radar.pcap and lidar.mcap).",
 )
 @click.option(
@@ -93,11 +98,10 @@ def _print_report(report: SimReport, elapsed_s: float) -> None:
     show_default=True,
     help="Fire every N-th LiDAR azimuth step only (a lighter scan; 1 = the real scanner).",
 )
-@click.option(
+@choice_option(
     "--ego-motion",
-    type=click.Choice(EGO_MOTIONS),
+    choices=EGO_MOTIONS,
     default="urban",
-    show_default=True,
     help="How the ego drives: urban (starts, cruises at 5-15 m/s, brakes, stops) or "
     "one constant speed of 2-7 m/s.",
 )
@@ -154,17 +158,8 @@ def command(
         clock_offset_s=clock_offset_ms / 1e3,
         mirror_rx=mirror_rx,
     )
-    console = Console(stderr=True)
     start = time.perf_counter()
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-        disable=not console.is_terminal,
-    ) as bar:
+    with progress_bar() as bar:
         tasks: dict[str, Any] = {}
 
         def progress(event: str, info: dict[str, Any]) -> None:

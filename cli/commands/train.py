@@ -8,6 +8,7 @@ from rdbev_data.model import AMP_MODES, AUGMENTS, INPUT_NORMS, LIFTS, PRESETS, R
 
 from .._common import (
     Command,
+    choice_option,
     device_option,
     echo_report,
     json_option,
@@ -21,9 +22,9 @@ from .._common import (
 @click.command("train", cls=Command, renamed={"--out": "--output", "--workers": "--loader-workers"})
 @click.argument("dataset")
 @click.option("--res", type=float, help="Label resolution in metres: 0.5 (default), 0.4, 0.35.")
-@click.option(
+@choice_option(
     "--lift",
-    type=click.Choice(LIFTS),
+    choices=LIFTS,
     help="RD-to-BEV lift: polar (default: beams from the rig's steering vectors, sampled "
     "at each cell's range and azimuth) or learned (the paper's fully learned projection).",
 )
@@ -32,32 +33,32 @@ from .._common import (
     help="Chirps fed to the model: AB (default, A+B), A, B, or any of the rig's chirp "
     "labels separated by commas (A,B,D).",
 )
-@click.option(
+@choice_option(
     "--rd-ablation",
-    type=click.Choice(RD_ABLATIONS),
+    choices=RD_ABLATIONS,
     help="Collapse the Doppler or range axis of the input (default none).",
 )
-@click.option(
+@choice_option(
     "--input-norm",
-    type=click.Choice(INPUT_NORMS),
+    choices=INPUT_NORMS,
     help="Input amplitude normalisation: frame (the polar lift's default: per frame and "
     "chirp, keeps cell strengths), rms (the learned lift's default, the paper: per RD "
     "cell over the antennas) or log (per RD cell, then scaled by the cell's log strength).",
 )
-@click.option(
+@choice_option(
     "--augment",
-    type=click.Choice(AUGMENTS),
+    choices=AUGMENTS,
     help="Training augmentation: none (default, the paper) or mirror (half the samples "
     "mirrored left-right: conjugated RD cube, labels flipped).",
 )
-@click.option("--preset", type=click.Choice(list(PRESETS)), help="Model size (default: default).")
+@choice_option("--preset", choices=list(PRESETS), help="Model size (default: default).")
 @click.option("--epochs", type=click.IntRange(min=1), help="Epochs (default 50).")
 @click.option("--batch-size", type=click.IntRange(min=1), help="Frames per step (default 4).")
 @click.option("--lr", type=float, help="Initial AdamW learning rate (default 1e-4).")
 @click.option("--seed", type=int, help="Seed of weights, shuffling and workers (default 0).")
-@click.option(
+@choice_option(
     "--amp",
-    type=click.Choice(AMP_MODES),
+    choices=AMP_MODES,
     help="Mixed precision on CUDA: auto (default: bf16 if supported, else fp16), none, bf16, fp16.",
 )
 @device_option
