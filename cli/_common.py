@@ -338,6 +338,24 @@ def sequence_progress(
         yield progress
 
 
+def sequence_stage(label: str) -> Callable[[Callable[..., Any]], Callable[..., None]]:
+    """For a command that runs a per-sequence library stage (``labels``, ``calibrate``):
+    the command gets ``progress``, the :func:`sequence_progress` callback of ``label``,
+    shown while it runs, and returns ``(data, text)``, reported by :func:`echo_report`
+    once the bar is gone.  The command takes ``json_path`` (:func:`json_option`)."""
+
+    def decorate(func: Callable[..., Any]) -> Callable[..., None]:
+        @functools.wraps(func)
+        def wrapper(*args: Any, json_path: str | None, **kwargs: Any) -> None:
+            with sequence_progress(label, json_path) as progress:
+                data, text = func(*args, json_path=json_path, progress=progress, **kwargs)
+            echo_report(json_path, data, text)
+
+        return wrapper
+
+    return decorate
+
+
 def predictions_summary(path: str, **record: Any) -> dict[str, Any]:
     """What ``baselines`` and ``predict`` report of the predictions store they wrote:
     ``record`` (method, split, ...), then its resolution, sequences, frames and producer."""

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -18,12 +20,11 @@ from rdbev_data.calibrate import (
 from rdbev_data.store import open_dataset, parse_storage_options
 
 from .._common import (
-    echo_report,
     executor_options,
     json_option,
     reports_errors,
     res_option,
-    sequence_progress,
+    sequence_stage,
     split_option,
     storage_options_option,
 )
@@ -121,6 +122,7 @@ def _check_rig_path(ctx: click.Context, param: click.Parameter, value: str | Non
 @executor_options("sequence")
 @storage_options_option
 @reports_errors
+@sequence_stage("calibrate")
 def command(
     dataset: str,
     res: float,
@@ -130,7 +132,8 @@ def command(
     workers: int,
     scheduler: str | None,
     storage_options: tuple[str, ...],
-) -> None:
+    progress: Callable[[str, int, int], None],
+) -> tuple[dict[str, Any], Callable[[], None]]:
     """Estimate the radar's yaw, x and y in the LiDAR frame and its time offset from
     DATASET (labels at --res needed), per sequence and over all, and say whether the
     rig needs recalibrating.
@@ -146,17 +149,16 @@ def command(
       rdbev ingest logs/* --rig fixed.toml -o fixed.zarr && rdbev labels fixed.zarr --res 0.5
     """
     options = parse_storage_options(storage_options) or None
-    with sequence_progress("calibrate", json_path) as progress:
-        report = calibrate(
-            dataset,
-            res,
-            split=split,
-            workers=workers,
-            scheduler=scheduler,
-            storage_options=options,
-            progress=progress,
-        )
+    report = calibrate(
+        dataset,
+        res,
+        split=split,
+        workers=workers,
+        scheduler=scheduler,
+        storage_options=options,
+        progress=progress,
+    )
     if rig_path:
         rig = open_dataset(dataset, options).rig
         write_rig(rig_path, calibrated_rig(rig, report))
-    echo_report(json_path, report.to_dict(), lambda: click.echo(_text(report, rig_path)))
+    return report.to_dict(), lambda: click.echo(_text(report, rig_path))

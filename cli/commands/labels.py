@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import click
@@ -11,12 +12,11 @@ from rdbev_data.labels import LabelsReport, build_labels
 from .._common import (
     Command,
     choice_option,
-    echo_report,
     executor_options,
     json_option,
     reports_errors,
     res_option,
-    sequence_progress,
+    sequence_stage,
 )
 
 
@@ -42,6 +42,7 @@ from .._common import (
 @click.option("--overwrite", is_flag=True, help="Rebuild labels that exist at this resolution.")
 @json_option("the report")
 @reports_errors
+@sequence_stage("labels")
 def command(
     dataset: str,
     res: float,
@@ -53,7 +54,8 @@ def command(
     scheduler: str | None,
     overwrite: bool,
     json_path: str | None,
-) -> None:
+    progress: Callable[[str, int, int], None],
+) -> tuple[dict[str, Any], str]:
     """Build BEV label states of DATASET at --res metres.
 
     Per LiDAR frame: ground removal, 2D rays from the LiDAR over azimuth bins ending at
@@ -78,17 +80,16 @@ def command(
         )
         if value is not None
     }
-    with sequence_progress("labels", json_path) as progress:
-        report = build_labels(
-            dataset,
-            res,
-            config_overrides=overrides,
-            workers=workers,
-            scheduler=scheduler,
-            overwrite=overwrite,
-            progress=progress,
-        )
-    echo_report(json_path, report.to_dict(), _text(report))
+    report = build_labels(
+        dataset,
+        res,
+        config_overrides=overrides,
+        workers=workers,
+        scheduler=scheduler,
+        overwrite=overwrite,
+        progress=progress,
+    )
+    return report.to_dict(), _text(report)
 
 
 def _fraction(value: float | None) -> str:
