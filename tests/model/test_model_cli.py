@@ -14,6 +14,7 @@ torch = pytest.importorskip("torch")
 
 from click.testing import CliRunner  # noqa: E402
 from rdbev_cli.main import cli  # noqa: E402
+from support.cli import one_error_line  # noqa: E402
 from support.model import make_dataset  # noqa: E402
 
 from rdbev_data.eval import open_predictions  # noqa: E402
@@ -27,31 +28,14 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return make_dataset(tmp_path_factory.mktemp("data") / "ds.zarr", resolutions=(0.5, 0.4))
 
 
-def _one_error_line(result) -> str:  # type: ignore[no-untyped-def]
-    assert result.exit_code == 1, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
-    assert "Traceback" not in result.output
-    return lines[0]
-
-
 def test_train_and_predict(dataset: Path, tmp_path: Path) -> None:
     runner = CliRunner()
     run = tmp_path / "run"
     result = runner.invoke(
         cli,
         [
-            "train",
-            str(dataset),
-            "--res",
-            "0.4",
-            "--loader-workers",
-            "1",
-            *FAST,
-            "--json",
-            "-",
-            "-o",
-            str(run),
+            *("train", str(dataset), "--res", "0.4", "--loader-workers", "1", *FAST),
+            *("--json", "-", "-o", str(run)),
         ],
     )
     assert result.exit_code == 0, result.output
@@ -88,13 +72,13 @@ def test_train_and_predict(dataset: Path, tmp_path: Path) -> None:
 
 def test_one_line_errors(dataset: Path, tmp_path: Path) -> None:
     runner = CliRunner()
-    line = _one_error_line(
+    line = one_error_line(
         runner.invoke(
             cli, ["train", str(dataset), "--res", "0.35", *FAST, "-o", str(tmp_path / "r")]
         )
     )
     assert "no labels at resolution '0.35'" in line
-    line = _one_error_line(
+    line = one_error_line(
         runner.invoke(
             cli, ["train", str(tmp_path / "missing.zarr"), *FAST, "-o", str(tmp_path / "r")]
         )
@@ -103,7 +87,7 @@ def test_one_line_errors(dataset: Path, tmp_path: Path) -> None:
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "checkpoint.pt").write_bytes(b"\x00" * 10)
-    line = _one_error_line(
+    line = one_error_line(
         runner.invoke(
             cli,
             ["predict", str(bad), str(dataset), "-o", str(tmp_path / "p.zarr"), "--device", "cpu"],
@@ -112,7 +96,7 @@ def test_one_line_errors(dataset: Path, tmp_path: Path) -> None:
     assert "not a readable rdbev checkpoint" in line
     run = tmp_path / "run"
     assert runner.invoke(cli, ["train", str(dataset), *FAST, "-o", str(run)]).exit_code == 0
-    line = _one_error_line(
+    line = one_error_line(
         runner.invoke(
             cli,
             [
@@ -131,7 +115,7 @@ def test_one_line_errors(dataset: Path, tmp_path: Path) -> None:
         )
     )
     assert "CUDA" in line
-    line = _one_error_line(
+    line = one_error_line(
         runner.invoke(cli, ["train", str(dataset), "--resume", "--lr", "0.5", "-o", str(run)])
     )
     assert "these differ: lr 0.5" in line
@@ -175,42 +159,13 @@ def test_train_baseline_example(
     dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
     example = _load_example("train_baseline")
-    code = example.main(
-        [
-            str(dataset),
-            "--epochs",
-            "1",
-            "--preset",
-            "tiny",
-            "--device",
-            "cpu",
-            "--out",
-            str(tmp_path / "run"),
-        ]
-    )
-    assert code == 0
+    fast = ["--epochs", "1", "--preset", "tiny", "--device", "cpu"]
+    assert example.main([str(dataset), *fast, "--out", str(tmp_path / "run")]) == 0
     out = capsys.readouterr().out
     assert (
         "trained 1 epochs" in out and "AP" in out and "RD-BEV tiny, polar lift, chirps AB (" in out
     )
-    assert (
-        example.main(
-            [
-                str(dataset),
-                "--res",
-                "0.35",
-                "--epochs",
-                "1",
-                "--preset",
-                "tiny",
-                "--device",
-                "cpu",
-                "--out",
-                str(tmp_path / "r2"),
-            ]
-        )
-        == 1
-    )
+    assert example.main([str(dataset), "--res", "0.35", *fast, "--out", str(tmp_path / "r2")]) == 1
     assert "no labels at resolution '0.35'" in capsys.readouterr().err
 
 

@@ -12,6 +12,7 @@ import pytest
 import zarr
 from click.testing import CliRunner
 from rdbev_cli.main import cli
+from support.cli import one_error_line
 from support.model import make_dataset
 
 from rdbev_data.config import GridSpec
@@ -67,14 +68,6 @@ def _assert_same(a: dict[str, Any], b: dict[str, Any]) -> None:
             assert value == b[key], key
 
 
-def _one_error_line(result: Any) -> str:
-    assert result.exit_code == 1, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
-    assert "Traceback" not in result.output
-    return str(lines[0])
-
-
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("method", ["random-prior", "range-energy", "beamform"])
 def test_baselines_on_processes_and_dask_equal_serial(
@@ -106,7 +99,7 @@ def test_baselines_cli_workers(dataset: Path, tmp_path: Path) -> None:
     assert "4 sequences, 15 frames" in result.stdout
     serial = run_baseline(dataset, 0.5, "range-energy", tmp_path / "serial.zarr", split="all")
     _assert_same(_content(serial), _content(out))
-    line = _one_error_line(runner.invoke(cli, [*args, "-o", str(out), "--workers", "0"]))
+    line = one_error_line(runner.invoke(cli, [*args, "-o", str(out), "--workers", "0"]))
     assert "--workers 0 must be an integer >= 1" in line
 
 
@@ -117,7 +110,7 @@ def test_baselines_cli_workers(dataset: Path, tmp_path: Path) -> None:
         ("nonsense://x", "is not a Dask scheduler address"),
     ],
 )
-def test_bad_scheduler_one_error_line(
+def test_bad_schedulerone_error_line(
     dataset: Path, run_dir: Path, tmp_path: Path, scheduler: str, message: str
 ) -> None:
     runner = CliRunner()
@@ -126,7 +119,7 @@ def test_bad_scheduler_one_error_line(
         ["baselines", str(dataset), "--method", "random-prior", "-o", str(out)],
         ["predict", str(run_dir), str(dataset), "--device", "cpu", "--no-progress", "-o", str(out)],
     ):
-        line = _one_error_line(runner.invoke(cli, [*args, "--scheduler", scheduler]))
+        line = one_error_line(runner.invoke(cli, [*args, "--scheduler", scheduler]))
         assert message in line
         assert not out.exists()  # checked before the store is made
 
@@ -161,9 +154,9 @@ def test_predict_cli_options(dataset: Path, run_dir: Path, tmp_path: Path) -> No
     result = runner.invoke(cli, [*base, "--loader-workers", "0", "--workers", "1", "-o", str(out)])
     assert result.exit_code == 0, result.output
     assert open_predictions(out).sequence_ids() == ["v1", "v2"]
-    line = _one_error_line(runner.invoke(cli, [*base, "--storage-option", "anon", "-o", "x.zarr"]))
+    line = one_error_line(runner.invoke(cli, [*base, "--storage-option", "anon", "-o", "x.zarr"]))
     assert "storage option 'anon' is not KEY=VALUE" in line
-    line = _one_error_line(
+    line = one_error_line(
         runner.invoke(cli, [*base, "--storage-option", "anon=true", "-o", str(tmp_path / "q")])
     )
     assert "apply to URLs only" in line

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from rdbev_cli.main import cli
+from support.cli import one_error_line
 from support.fake_dask import killed_worker, scheduler_lost, use_fake_client
 from support.logs import small_rig, write_log, write_rig
 
@@ -77,14 +78,6 @@ def test_ingest_and_labels_on_dask_equal_serial(tmp_path, dask_cluster, monkeypa
     _assert_same(_content(serial), _content(dask))
 
 
-def _one_error_line(result: Any) -> str:
-    assert result.exit_code == 1, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
-    assert "Traceback" not in result.output
-    return str(lines[0])
-
-
 @pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_labels_cli_on_dask_equals_serial(tmp_path, dask_cluster, monkeypatch) -> None:
@@ -105,9 +98,9 @@ def test_labels_cli_on_dask_equals_serial(tmp_path, dask_cluster, monkeypatch) -
     assert data["sequences_labelled"] == 3 and data["sequences_skipped"] == 0
     assert validate_dataset(dask) == []
     _assert_same(_content(serial), _content(dask))
-    line = _one_error_line(runner.invoke(cli, [*args, "--workers", "0"]))
+    line = one_error_line(runner.invoke(cli, [*args, "--workers", "0"]))
     assert line == "error: --workers 0 must be an integer >= 1"
-    line = _one_error_line(runner.invoke(cli, [*args, "--overwrite", "--scheduler", "nonsense"]))
+    line = one_error_line(runner.invoke(cli, [*args, "--overwrite", "--scheduler", "nonsense"]))
     assert "--scheduler 'nonsense' is not a Dask scheduler address" in line
 
 
@@ -159,7 +152,7 @@ def test_ingest_cli_on_dask_with_relative_paths(tmp_path, dask_cluster, monkeypa
         (scheduler_lost, "the connection to the Dask scheduler was lost"),
     ],
 )
-def test_ingest_cli_cluster_gone_is_one_error_line(
+def test_ingest_cli_cluster_gone_isone_error_line(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, make_error: Any, message: str
 ) -> None:
     """A recording Dask gave up on, or a lost scheduler, ends ``rdbev ingest
@@ -171,7 +164,7 @@ def test_ingest_cli_cluster_gone_is_one_error_line(
     rig = str(write_rig(tmp_path / "rig.toml"))
     args = ["ingest", *logs, "--rig", rig, "-o", str(out), "--scheduler", "tcp://h:1"]
     result = CliRunner().invoke(cli, args)
-    line = _one_error_line(result)
+    line = one_error_line(result)
     assert line.startswith("error: ingest_recording task 2 of 2 on dask(tcp://h:1)"), line
     assert message in line and "rerun the same command to finish the job" in line
     assert validate_dataset(out) != []  # not finalized: the rerun finishes it

@@ -12,7 +12,8 @@ pytest ``pythonpath`` puts ``tests/`` on ``sys.path``).
   check and the fuzz targets;
 - :mod:`support.labels`, :mod:`support.store`, :mod:`support.export`,
   :mod:`support.model`, :mod:`support.fakes` (an in-memory dataset for the evaluator),
-  :mod:`support.recordings` (reading ``rdbev view`` files back);
+  :mod:`support.recordings` (reading ``rdbev view`` files back), :mod:`support.cli`
+  (the one error line of a failed command);
 - :mod:`support.dask_cluster`, :mod:`support.fake_dask`, :mod:`support.tasks`: a real
   Dask cluster, fake Dask failures and the tasks they run;
 - :mod:`support.http_servers`, :mod:`support.range_http_server`: HTTP servers on
