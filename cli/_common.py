@@ -160,6 +160,11 @@ def loader_workers_option(func: F) -> F:
     )(func)
 
 
+def no_progress_option(func: F) -> F:
+    """``--no-progress``: no progress bar (the commands that show one per step)."""
+    return click.option("--no-progress", is_flag=True, help="No progress bar.")(func)
+
+
 def output_option(
     help: str, *, name: str = "output", required: bool = True, path_type: Any = None
 ) -> Callable[[F], F]:

@@ -14,6 +14,7 @@ from .._common import (
     executor_options,
     json_option,
     loader_workers_option,
+    no_progress_option,
     output_option,
     predictions_summary,
     reports_errors,
@@ -34,7 +35,7 @@ from .._common import (
 @executor_options("sequence")
 @choice_option("--amp", choices=AMP_MODES, default="none", help="Mixed precision (CUDA only).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing predictions store there.")
-@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@no_progress_option
 @json_option("a summary")
 @storage_options_option
 @reports_errors

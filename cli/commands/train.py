@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import click
 
 from rdbev_data.model import AMP_MODES, AUGMENTS, INPUT_NORMS, LIFTS, PRESETS, RD_ABLATIONS
@@ -13,6 +15,7 @@ from .._common import (
     echo_report,
     json_option,
     loader_workers_option,
+    no_progress_option,
     output_option,
     reports_errors,
     storage_options_option,
@@ -21,7 +24,9 @@ from .._common import (
 
 @click.command("train", cls=Command, renamed={"--out": "--output", "--workers": "--loader-workers"})
 @click.argument("dataset")
-@click.option("--res", type=float, help="Label resolution in metres: 0.5 (default), 0.4, 0.35.")
+@click.option(
+    "--res", "res_m", type=float, help="Label resolution in metres: 0.5 (default), 0.4, 0.35."
+)
 @choice_option(
     "--lift",
     choices=LIFTS,
@@ -64,7 +69,7 @@ from .._common import (
 @device_option
 @loader_workers_option
 @click.option("--resume", is_flag=True, help="Continue the run in RUN_DIR from its last epoch.")
-@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@no_progress_option
 @json_option("the run summary with its history")
 @storage_options_option
 @output_option(
@@ -75,25 +80,11 @@ from .._common import (
 @reports_errors
 def command(
     dataset: str,
-    res: float | None,
-    lift: str | None,
-    chirps: str | None,
-    rd_ablation: str | None,
-    input_norm: str | None,
-    augment: str | None,
-    preset: str | None,
-    epochs: int | None,
-    batch_size: int | None,
-    lr: float | None,
-    seed: int | None,
-    amp: str | None,
-    device: str,
-    loader_workers: int,
-    resume: bool,
+    run_dir: str,
     no_progress: bool,
     json_path: str | None,
     storage_options: tuple[str, ...],
-    run_dir: str,
+    **settings: Any,
 ) -> None:
     """Train the RD-to-BEV model on DATASET's train split, validating on val each epoch.
 
@@ -115,27 +106,13 @@ def command(
     from rdbev_data.model import train
     from rdbev_data.store import parse_storage_options
 
-    options = parse_storage_options(storage_options) or None
+    # Every other option is one of train's keywords, under the same name (--res: res_m).
     result = train(
         dataset,
         run_dir,
-        res_m=res,
-        preset=preset,
-        lift=lift,
-        chirps=chirps,
-        rd_ablation=rd_ablation,
-        input_norm=input_norm,
-        epochs=epochs,
-        batch_size=batch_size,
-        lr=lr,
-        seed=seed,
-        amp=amp,
-        augment=augment,
-        device=device,
-        loader_workers=loader_workers,
-        resume=resume,
         progress=not no_progress,
-        storage_options=options,
+        storage_options=parse_storage_options(storage_options) or None,
+        **settings,
     )
     last = result.history[-1] if result.history else {}
     ap = last.get("val_ap")
