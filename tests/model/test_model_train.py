@@ -32,12 +32,16 @@ from rdbev_data.model import (  # noqa: E402
 )
 from rdbev_data.model import _train as train_module  # noqa: E402
 
-FAST = {"preset": "tiny", "lr": 3e-3, "device": "cpu", "progress": False}
+# Training is checked on a coarse grid (30 x 38 cells): the steps cost a quarter of those
+# at 0.5 m, and what these tests check does not depend on the cell size (the shapes per
+# resolution are test_model_network's).
+RES = 2.0
+FAST = {"preset": "tiny", "lr": 3e-3, "device": "cpu", "progress": False, "res_m": RES}
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return make_dataset(tmp_path_factory.mktemp("data") / "ds.zarr", resolutions=(0.5,))
+    return make_dataset(tmp_path_factory.mktemp("data") / "ds.zarr", resolutions=(RES,))
 
 
 def test_tiny_model_overfits_a_few_frames() -> None:
@@ -119,7 +123,7 @@ def test_mirror_changes_training_and_is_refused_on_an_offset_rig(
     assert plain.history[0]["train_loss"] != mirrored.history[0]["train_loss"]
     rig = small_rig()
     offset = replace(rig, radar=replace(rig.radar, y_m=0.8))
-    other = make_dataset(tmp_path / "offset.zarr", rig=offset)
+    other = make_dataset(tmp_path / "offset.zarr", rig=offset, resolutions=(RES,))
     with pytest.raises(ModelError, match="off the centre line.*--augment none"):
         train(other, tmp_path / "refused", epochs=1, augment="mirror", **FAST)
     assert not (tmp_path / "refused" / "checkpoint.pt").exists()
@@ -141,8 +145,8 @@ def test_checkpoint_contents_load_weights_only(dataset: Path, tmp_path: Path) ->
     )
     raw = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert raw["format"] == "rdbev-checkpoint" and raw["version"] == 1
-    assert raw["res"] == "0.5" and raw["epoch"] == 1
-    assert raw["dataset"]["dataset_id"] == RdBevFrames(dataset, "train", 0.5).dataset_id
+    assert raw["res"] == "2.0" and raw["epoch"] == 1
+    assert raw["dataset"]["dataset_id"] == RdBevFrames(dataset, "train", RES).dataset_id
     assert raw["model_config"]["chirps"] == "B" and raw["model_config"]["rd_ablation"] == "doppler"
     assert raw["model_config"]["input_norm"] == "frame"
     assert raw["model_config"]["n_range"] == 32 and raw["train_config"]["lr"] == 3e-3
@@ -162,13 +166,13 @@ def test_predict_round_trip(dataset: Path, tmp_path: Path) -> None:
     assert preds.producer["kind"] == "model"
     assert preds.producer["checkpoint_sha256"] == file_sha256(run / "checkpoint.pt")
     assert preds.producer["config"]["model"]["preset"] == "tiny"
-    assert preds.dataset_id == RdBevFrames(dataset, "val", 0.5).dataset_id
+    assert preds.dataset_id == RdBevFrames(dataset, "val", RES).dataset_id
     probs = np.asarray(preds.probs("seq-c"))
-    assert probs.dtype == np.float16 and probs.shape == (4, 120, 152)
+    assert probs.dtype == np.float16 and probs.shape == (4, 30, 38)
     ckpt = load_checkpoint(run)
     model = build_model(ckpt.model_config).eval()
     model.load_state_dict(ckpt.data["model_state"])
-    frames = RdBevFrames(dataset, "val", 0.5)
+    frames = RdBevFrames(dataset, "val", RES)
     with torch.no_grad():
         expected = torch.sigmoid(model(torch.stack([frames[i]["rd"] for i in range(4)])))
     assert np.allclose(probs.astype(np.float32), expected.numpy(), atol=1e-3)
@@ -179,15 +183,19 @@ def test_predict_round_trip(dataset: Path, tmp_path: Path) -> None:
 
 
 def test_val_split_may_be_empty(tmp_path: Path) -> None:
-    ds = make_dataset(tmp_path / "train-only.zarr", sequences={"s1": ("train", 3)})
+    ds = make_dataset(
+        tmp_path / "train-only.zarr", sequences={"s1": ("train", 3)}, resolutions=(RES,)
+    )
     result = train(ds, tmp_path / "run", epochs=1, **FAST)
     assert result.history[0]["val_ap"] is None and result.history[0]["val_loss"] is None
 
 
 def test_train_errors(dataset: Path, tmp_path: Path) -> None:
     with pytest.raises(LabelError, match="no labels at resolution '0.4'"):
-        train(dataset, tmp_path / "r1", res_m=0.4, epochs=1, **FAST)
-    val_only = make_dataset(tmp_path / "val-only.zarr", sequences={"v": ("val", 2)})
+        train(dataset, tmp_path / "r1", epochs=1, **{**FAST, "res_m": 0.4})
+    val_only = make_dataset(
+        tmp_path / "val-only.zarr", sequences={"v": ("val", 2)}, resolutions=(RES,)
+    )
     with pytest.raises(ModelError, match="split 'train' has no frames"):
         train(val_only, tmp_path / "r2", epochs=1, **FAST)
     with pytest.raises(ModelError, match="loader_workers = -1 must be >= 0"):
@@ -201,7 +209,7 @@ def test_train_errors(dataset: Path, tmp_path: Path) -> None:
         train(dataset, tmp_path / "r5", epochs=1, **FAST)
     with pytest.raises(ModelError, match="these differ: epochs 3 \\(run has 1\\)"):
         train(dataset, tmp_path / "r5", epochs=3, resume=True, **FAST)
-    other = make_dataset(tmp_path / "other.zarr")
+    other = make_dataset(tmp_path / "other.zarr", resolutions=(RES,))
     with pytest.raises(ModelError, match="was trained on dataset"):
         train(other, tmp_path / "r5", resume=True, **FAST)
 
@@ -297,7 +305,7 @@ def test_four_chirp_twelve_rx_rig_trains_on_a_chirp_subset(tmp_path: Path) -> No
         n_rx=12,
         rx_positions_m=tuple(i * lam / 2 for i in range(12)),
     )
-    ds = make_dataset(tmp_path / "169.zarr", rig=RigConfig(radar=radar))
+    ds = make_dataset(tmp_path / "169.zarr", rig=RigConfig(radar=radar), resolutions=(RES,))
     result = train(ds, tmp_path / "run", epochs=1, chirps="A,B,D", **FAST)
     assert result.history[0]["val_ap"] is not None
     ckpt = load_checkpoint(tmp_path / "run")

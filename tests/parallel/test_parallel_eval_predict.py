@@ -26,11 +26,16 @@ from rdbev_data.eval import (
 from rdbev_data.store import open_dataset
 
 SEQUENCES = {"t1": ("train", 5), "t2": ("train", 3), "v1": ("val", 4), "v2": ("val", 3)}
+# A coarse grid (30 x 38 cells): how a stage is spread over processes does not depend on
+# the cell size, and the beamform baseline and the model cost a sixteenth of 0.5 m's.
+RES = 2.0
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return make_dataset(tmp_path_factory.mktemp("data") / "ds.zarr", sequences=SEQUENCES)
+    return make_dataset(
+        tmp_path_factory.mktemp("data") / "ds.zarr", sequences=SEQUENCES, resolutions=(RES,)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +44,7 @@ def run_dir(dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     from rdbev_data.model import train
 
     run = tmp_path_factory.mktemp("run")
-    train(dataset, run, res_m=0.5, preset="tiny", epochs=1, device="cpu", progress=False)
+    train(dataset, run, res_m=RES, preset="tiny", epochs=1, device="cpu", progress=False)
     return run
 
 
@@ -73,15 +78,15 @@ def _assert_same(a: dict[str, Any], b: dict[str, Any]) -> None:
 def test_baselines_on_processes_and_dask_equal_serial(
     dataset: Path, tmp_path: Path, dask_cluster: Any, method: str, monkeypatch: Any
 ) -> None:
-    serial = run_baseline(dataset, 0.5, method, tmp_path / "serial.zarr", split="all")
+    serial = run_baseline(dataset, RES, method, tmp_path / "serial.zarr", split="all")
     frames: list[int] = []
     local = run_baseline(
-        dataset, 0.5, method, tmp_path / "p.zarr", split="all", workers=2, progress=frames.append
+        dataset, RES, method, tmp_path / "p.zarr", split="all", workers=2, progress=frames.append
     )
     assert frames == [5, 8, 12, 15]  # after each sequence, in dataset order
     monkeypatch.chdir(tmp_path)  # paths relative to a folder the Dask workers do not share
     rel_dataset = os.path.relpath(dataset, tmp_path)
-    run_baseline(rel_dataset, 0.5, method, "d.zarr", split="all", scheduler=dask_cluster.address)
+    run_baseline(rel_dataset, RES, method, "d.zarr", split="all", scheduler=dask_cluster.address)
     dask = tmp_path / "d.zarr"
     expected = _content(serial)
     assert expected["names"] == ["t1", "t2", "v1", "v2", "zarr.json"]
@@ -93,11 +98,11 @@ def test_baselines_on_processes_and_dask_equal_serial(
 def test_baselines_cli_workers(dataset: Path, tmp_path: Path) -> None:
     runner = CliRunner()
     out = tmp_path / "energy.zarr"
-    args = ["baselines", str(dataset), "--method", "range-energy", "--split", "all"]
+    args = ["baselines", str(dataset), "--method", "range-energy", "--split", "all", "--res", "2"]
     result = runner.invoke(cli, [*args, "-o", str(out), "--workers", "2"])
     assert result.exit_code == 0, result.output
     assert "4 sequences, 15 frames" in result.stdout
-    serial = run_baseline(dataset, 0.5, "range-energy", tmp_path / "serial.zarr", split="all")
+    serial = run_baseline(dataset, RES, "range-energy", tmp_path / "serial.zarr", split="all")
     _assert_same(_content(serial), _content(out))
     line = one_error_line(runner.invoke(cli, [*args, "-o", str(out), "--workers", "0"]))
     assert "--workers 0 must be an integer >= 1" in line
@@ -110,13 +115,13 @@ def test_baselines_cli_workers(dataset: Path, tmp_path: Path) -> None:
         ("nonsense://x", "is not a Dask scheduler address"),
     ],
 )
-def test_bad_schedulerone_error_line(
+def test_bad_scheduler_one_error_line(
     dataset: Path, run_dir: Path, tmp_path: Path, scheduler: str, message: str
 ) -> None:
     runner = CliRunner()
     out = tmp_path / "p.zarr"
     for args in (
-        ["baselines", str(dataset), "--method", "random-prior", "-o", str(out)],
+        ["baselines", str(dataset), "--method", "random-prior", "--res", "2", "-o", str(out)],
         ["predict", str(run_dir), str(dataset), "--device", "cpu", "--no-progress", "-o", str(out)],
     ):
         line = one_error_line(runner.invoke(cli, [*args, "--scheduler", scheduler]))

@@ -152,7 +152,7 @@ def test_ingest_cli_on_dask_with_relative_paths(tmp_path, dask_cluster, monkeypa
         (scheduler_lost, "the connection to the Dask scheduler was lost"),
     ],
 )
-def test_ingest_cli_cluster_gone_isone_error_line(
+def test_ingest_cli_cluster_gone_is_one_error_line(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, make_error: Any, message: str
 ) -> None:
     """A recording Dask gave up on, or a lost scheduler, ends ``rdbev ingest
