@@ -25,7 +25,9 @@ FAST = ["--preset", "tiny", "--epochs", "1", "--device", "cpu", "--no-progress"]
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return make_dataset(tmp_path_factory.mktemp("data") / "ds.zarr", resolutions=(0.5, 0.4))
+    # 0.5 m for the examples; 2 m (30 x 38 cells) for the commands, whose training steps
+    # cost a quarter of those at 0.5 m
+    return make_dataset(tmp_path_factory.mktemp("data") / "ds.zarr", resolutions=(0.5, 2.0))
 
 
 def test_train_and_predict(dataset: Path, tmp_path: Path) -> None:
@@ -34,7 +36,7 @@ def test_train_and_predict(dataset: Path, tmp_path: Path) -> None:
     result = runner.invoke(
         cli,
         [
-            *("train", str(dataset), "--res", "0.4", "--loader-workers", "1", *FAST),
+            *("train", str(dataset), "--res", "2", "--loader-workers", "1", *FAST),
             *("--json", "-", "-o", str(run)),
         ],
     )
@@ -53,9 +55,9 @@ def test_train_and_predict(dataset: Path, tmp_path: Path) -> None:
     )
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
-    assert summary["path"] == str(preds) and summary["split"] == "val" and summary["res"] == "0.4"
+    assert summary["path"] == str(preds) and summary["split"] == "val" and summary["res"] == "2.0"
     assert summary["sequences"] == 1 and summary["frames"] == 4  # seq-c, the val split
-    assert open_predictions(preds).grid.shape == (150, 190)
+    assert open_predictions(preds).grid.shape == (30, 38)
     # the spellings of 0.1 (--out, and --workers for DataLoader processes) still work,
     # each with one deprecation line
     result = runner.invoke(
@@ -95,7 +97,8 @@ def test_one_line_errors(dataset: Path, tmp_path: Path) -> None:
     )
     assert "not a readable rdbev checkpoint" in line
     run = tmp_path / "run"
-    assert runner.invoke(cli, ["train", str(dataset), *FAST, "-o", str(run)]).exit_code == 0
+    train_args = ["train", str(dataset), "--res", "2", *FAST, "-o", str(run)]
+    assert runner.invoke(cli, train_args).exit_code == 0
     line = one_error_line(
         runner.invoke(
             cli,
