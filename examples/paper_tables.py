@@ -30,11 +30,11 @@ from rdbev_cli import rename_options
 from rdbev_data.errors import RdbevError
 
 # The old spelling still works, with the CLI's one-line deprecation warning on stderr.
-RENAMED = {"--out": "--output"}
+RENAMED = {"--out": "--output", "--workers": "--loader-workers"}
 
 # Options passed on to train() as given (named as train() names them).
 MODEL_OPTIONS = ("preset", "lift", "input_norm")
-TRAIN_OPTIONS = ("augment", "epochs", "batch_size", "lr", "seed", "device", "workers")
+TRAIN_OPTIONS = ("augment", "epochs", "batch_size", "lr", "seed", "device", "loader_workers")
 
 # run name -> (chirps, rd_ablation, res_m)
 RUNS: dict[str, tuple[str, str, float]] = {
@@ -111,7 +111,7 @@ def run_all(args: argparse.Namespace, names: Sequence[str]) -> dict[str, Any]:
             "val",
             out=out / "preds" / f"{name}.zarr",
             device=args.device,
-            loader_workers=args.workers,
+            loader_workers=args.loader_workers,
             overwrite=True,
             progress=False,
         )
@@ -187,7 +187,9 @@ def main(argv: list[str] | None = None) -> int:
         "--augment", default="none", choices=["none", "mirror"], help="none: the paper"
     )
     parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
-    parser.add_argument("--workers", type=int, default=0)
+    parser.add_argument(
+        "--loader-workers", type=int, default=0, help="PyTorch DataLoader processes"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.add_argument("--markdown", action="store_true", help="Markdown beside the paper")
     args = parser.parse_args(rename_options(sys.argv[1:] if argv is None else argv, RENAMED))

@@ -19,7 +19,7 @@ from rdbev_cli import rename_options
 from rdbev_data.errors import RdbevError
 
 # The old spelling still works, with the CLI's one-line deprecation warning on stderr.
-RENAMED = {"--out": "--output"}
+RENAMED = {"--out": "--output", "--workers": "--loader-workers"}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,7 +30,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-o", "--output", metavar="OUT", required=True, help="run folder")
     parser.add_argument("--preset", default="default", choices=["default", "tiny"])
     parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
-    parser.add_argument("--workers", type=int, default=0)
+    parser.add_argument(
+        "--loader-workers", type=int, default=0, help="PyTorch DataLoader processes"
+    )
     args = parser.parse_args(rename_options(sys.argv[1:] if argv is None else argv, RENAMED))
 
     from rdbev_data.eval import evaluate, format_report
@@ -44,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
             preset=args.preset,
             epochs=args.epochs,
             device=args.device,
-            workers=args.workers,
+            loader_workers=args.loader_workers,
             resume=(Path(args.output) / "checkpoint.pt").exists(),
         )
         preds = predict(
