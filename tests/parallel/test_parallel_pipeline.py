@@ -230,13 +230,12 @@ def test_killed_pool_worker_then_rerun_equals_serial(tmp_path: Path) -> None:
     sequences = local / "sequences"
 
     _run_with_a_kill(lambda: sorted(sequences.glob(".tmp-*")), lambda: ingest(logs, local, options))
-    visible = (
-        [p for p in sequences.iterdir() if not p.name.startswith(".")] if sequences.is_dir() else []
-    )
-    for folder in visible:  # only complete sequences are visible
-        if folder.name != "zarr.json":
-            record = json.loads((folder / "zarr.json").read_text())["attributes"]
-            assert record.get("complete") is True, folder.name
+    # only complete sequences are visible (a kill while zarr writes a metadata file may
+    # also leave its "zarr.<hex>.partial" beside them: readers ignore those)
+    visible = [p for p in sequences.glob("[!.]*") if p.is_dir()] if sequences.is_dir() else []
+    for folder in visible:
+        record = json.loads((folder / "zarr.json").read_text())["attributes"]
+        assert record.get("complete") is True, folder.name
     ingest(logs, local, options)  # the same call again finishes the job
     assert _temporaries(local) == []
 
