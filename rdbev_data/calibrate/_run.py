@@ -90,14 +90,10 @@ class Estimate:
         return Estimate(_round(estimate), _round(uncertainty), rig, verdict)
 
     def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "estimate": self.estimate,
-            "uncertainty": self.uncertainty,
-            "rig": self.rig,
-            "verdict": self.verdict,
-        }
-        if self.reason:
-            out["reason"] = self.reason
+        """The JSON object (``reason`` only when there is one)."""
+        out = dataclasses.asdict(self)
+        if not self.reason:
+            del out["reason"]
         return out
 
 
@@ -150,9 +146,8 @@ class CalibrationReport:
         return "ok" if verdicts == {"ok"} else INSUFFICIENT
 
     def to_dict(self) -> dict[str, Any]:
-        pooled = self.pooled.to_dict()
-        pooled.pop("id")
-        pooled.pop("frames")
+        # The pooled estimates are the top level; "all" and its frames say nothing there.
+        pooled = {k: v for k, v in self.pooled.to_dict().items() if k not in ("id", "frames")}
         return {
             "dataset": self.location,
             "res": self.res,
