@@ -6,6 +6,7 @@ nominal rig, labelled at 0.5 m; ``clean_dataset``: the same drive with the rig a
 file says; ``mirrored_dataset``: 3 s of another drive with the rx channels sent in the
 reverse order.  ``standing_dataset``: 2 s of an ego that never moves.
 ``short_dataset``: 0.6 s (6 frames); ``unlabelled_dataset``: the same without labels.
+``two_drives_dataset``: two 1.2 s drives with a light LiDAR scan (for ``--workers``).
 """
 
 from __future__ import annotations
@@ -17,12 +18,14 @@ import pytest
 from rdbev_data.config import load_rig
 from rdbev_data.ingest import IngestOptions, ingest
 from rdbev_data.labels import build_labels
-from rdbev_data.sim import MountError, SceneOptions, SimOptions, simulate
+from rdbev_data.sim import LidarSimOptions, MountError, SceneOptions, SimOptions, simulate
 
 
-def _dataset(root: Path, name: str, seconds: float, seed: int, options: SimOptions) -> Path:
+def _dataset(
+    root: Path, name: str, seconds: float, seed: int, options: SimOptions, sequences: int = 1
+) -> Path:
     logs = root / f"{name}-logs"
-    simulate(logs, sequences=1, seconds=seconds, seed=seed, options=options)
+    simulate(logs, sequences=sequences, seconds=seconds, seed=seed, options=options)
     return _ingest(logs, root / f"{name}.zarr", labels=True)
 
 
@@ -47,6 +50,12 @@ def mirrored_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def standing_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     scene = SceneOptions(ego_motion="constant", ego_speed_mps=(0.0, 0.0))
     return _dataset(tmp_path_factory.mktemp("calib"), "standing", 2.0, 2, SimOptions(scene=scene))
+
+
+@pytest.fixture(scope="session")
+def two_drives_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    options = SimOptions(lidar=LidarSimOptions(azimuth_decimation=3))
+    return _dataset(tmp_path_factory.mktemp("calib"), "two", 1.2, 4, options, sequences=2)
 
 
 @pytest.fixture(scope="session")

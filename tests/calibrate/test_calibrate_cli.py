@@ -148,6 +148,17 @@ def _no_estimates(report: dict) -> CalibrationReport:
     return CalibrationReport("x", "0.5", "all", pooled)
 
 
+def test_workers_give_the_same_estimates_as_a_serial_run(two_drives_dataset: Path) -> None:
+    def estimates(workers: int) -> dict:
+        data = calibrate(two_drives_dataset, workers=workers).to_dict()
+        del data["seconds"]
+        return data
+
+    serial = estimates(1)
+    assert len(serial["sequences"]) == 2 and serial["frames"] > 20
+    assert estimates(2) == serial
+
+
 def test_standing_still_gives_no_time_offset(standing_dataset: Path) -> None:
     data = calibrate(standing_dataset).to_dict()
     offset = data["time_offset_ms"]
