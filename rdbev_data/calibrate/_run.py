@@ -63,8 +63,6 @@ QUANTITIES: dict[str, tuple[str, str]] = {
 THRESHOLDS: dict[str, float] = {"yaw_deg": 0.5, "x_m": 0.15, "y_m": 0.15, "time_offset_ms": 20.0}
 INSUFFICIENT = "insufficient data"
 _POOLED_BLOCKS = 8
-# Frames per jackknife stretch of one sequence's mount (at least three stretches).
-_SEQUENCE_BLOCK_FRAMES = 12
 _SPLITS = ("all", "train", "val")
 
 
@@ -215,7 +213,8 @@ def _estimate(
     radar = rig.radar
     every = MountSamples.concat([e.mount for e in evidence])
     samples = moving_frames(every)
-    samples = _stretches(samples, blocks or max(3, samples.n_frames // _SEQUENCE_BLOCK_FRAMES))
+    if blocks is not None:
+        samples = _regroup_blocks(samples, blocks)
     why = check_structure(samples, radar)
     if why:
         mount = MountFit.insufficient(samples.n_frames, why)
@@ -227,12 +226,11 @@ def _estimate(
     return _judge(label, every.n_frames, rig, timing, mount)
 
 
-def _stretches(samples: MountSamples, count: int) -> MountSamples:
-    """The same samples with the frames used cut, in order, into ``count`` consecutive
-    jackknife stretches as equal as can be (the fast frames of a drive may all lie in
-    one part of it)."""
-    block = (np.arange(samples.n_frames) * count) // max(samples.n_frames, 1)
-    return dataclasses.replace(samples, block=block.astype(np.int64))
+def _regroup_blocks(samples: MountSamples, blocks: int) -> MountSamples:
+    """The same samples with their jackknife stretches merged into at most ``blocks``."""
+    unique, inverse = np.unique(samples.block, return_inverse=True)
+    merged = (inverse * min(blocks, unique.size)) // max(unique.size, 1)
+    return dataclasses.replace(samples, block=merged.astype(np.int64))
 
 
 def calibrate(
