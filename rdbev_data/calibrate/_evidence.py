@@ -4,8 +4,7 @@
 task, like ``rdbev labels``): one pass over the frames reads each cube, LiDAR scan and
 label grid, registers the scan on the previous one (:mod:`._odometry`), keeps the
 cube's Doppler x azimuth spectrum (:mod:`._doppler`) and its range x direction maps
-(:mod:`._mount`: Capon's once the LiDAR says the ego is fast enough), and the occupied
-cells; after the pass the radar's speeds are found
+(:mod:`._mount`: Capon's once the LiDAR says the ego moves), and the occupied cells; after the pass the radar's speeds are found
 around the LiDAR's.  Nothing is written.
 """
 
@@ -19,7 +18,7 @@ import numpy as np
 
 from ..config import GridSpec, RadarConfig
 from ._doppler import DopplerSpeed, single_tx_chirp
-from ._mount import CellMask, MountSamples, RadarMaps
+from ._mount import CAPON_MIN_SPEED_MPS, CellMask, MountSamples, RadarMaps
 from ._odometry import LidarMotion, ScanRegistration
 
 __all__ = ["SequenceEvidence", "grid_of", "sequence_evidence"]
@@ -96,8 +95,8 @@ def sequence_evidence(
         registration.add(reader.points(i), int(lidar_ns[i]))
         cube = reader.cube(i)
         spectra.append(doppler.spectrum(cube))
-        # The speed over the last scan interval says whether Capon's maps hold.
-        moving = abs(registration.last_speed_mps) >= maps.capon_min_speed_mps
+        # The speed over the last scan interval says whether the radar moved.
+        moving = abs(registration.last_speed_mps) >= CAPON_MIN_SPEED_MPS
         a, b = maps.maps(cube, capon=moving)
         plain.append(a)
         mirrored.append(b)

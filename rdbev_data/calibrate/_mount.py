@@ -18,17 +18,12 @@ Maps: the single-TX chirp's Capon (minimum-variance) power ``1 / (a^H S_r^-1 a)`
 ``S_r`` the rx covariance of range gate r over the Doppler bins, on 8 direction sines
 per main lobe.  Capon because the 8-rx delay-and-sum beam is 14 deg wide: its agreement
 hardly changes when yaw and lateral offset trade against each other, and the search
-slides along that ridge.  Capon separates the echoes of one range gate only when they
-lie in different Doppler bins (different snapshots of the covariance); echoes that
-share a bin add coherently and its nulls misplace them.  A radar moving at v sees two
-static scatterers one main lobe ``b`` apart (in direction sine) near direction sine u
-with range rates ``v u b`` apart, so they fall in different bins (``doppler_bin``) where
-``|u| >= doppler_bin / (v b)``; that holds outside the central half lobe (``|u| >=
-b / 2``) from :attr:`RadarMaps.capon_min_speed_mps` ``= 2 doppler_bin / b^2`` on
-(3.8 m/s for the reference radar: ``b = 1/4``, 0.12 m/s bins).  Slower frames pull the
-yaw off (the slower, the farther), so they get delay-and-sum maps
+slides along that ridge.  A moving radar sees its static world spread over Doppler, so
+the covariance has the many snapshots Capon needs; a standing one sees it all in one
+Doppler bin, where Capon's nulls misplace coherent echoes, so frames slower than
+:data:`CAPON_MIN_SPEED_MPS` get delay-and-sum maps
 (:func:`rdbev_data.beamform.range_azimuth_power`) and are used only when fewer than
-:data:`MIN_FRAMES` frames are that fast.
+:data:`MIN_FRAMES` frames moved.
 
 Motion: the radar measured ``dt = t_radar - tau - t_lidar`` after the LiDAR scanned
 (``tau`` the time offset found first, :mod:`._timing`), while the LiDAR moved ``v dt``
@@ -86,6 +81,9 @@ _MIN_RANGE_M = 2.0
 _SPLIT_RANGE_M = 25.0
 _OVERSAMPLE = 8
 _LOADING = 0.01
+#: Frames slower than this (m/s) get delay-and-sum maps: standing, the static world
+#: shares one Doppler bin, its echoes add coherently and Capon's nulls misplace them.
+CAPON_MIN_SPEED_MPS = 1.0
 
 
 class RadarMaps:
@@ -101,9 +99,6 @@ class RadarMaps:
         count = int(math.ceil(2 * u_max / du)) + 1
         self.sines = np.linspace(-u_max, u_max, count)
         self.du = float(self.sines[1] - self.sines[0])
-        beam = radar.wavelength_m / max(aperture, 1e-9)
-        #: Frames at least this fast (m/s) get Capon maps (see the module docstring).
-        self.capon_min_speed_mps = 2.0 * radar.doppler_bin_mps / beam**2
         self.range_gate_m = radar.range_gate_m
         angles = np.arcsin(self.sines)
         mirrored = dataclasses.replace(
@@ -120,8 +115,7 @@ class RadarMaps:
 
     def maps(self, cube: np.ndarray, capon: bool) -> tuple[np.ndarray, np.ndarray]:
         """float32 (R, K) maps of one cube: (as the rig says, rx order reversed); Capon
-        power when ``capon`` (a radar at least :attr:`capon_min_speed_mps` fast), else
-        delay-and-sum."""
+        power when ``capon`` (a moving radar), else delay-and-sum."""
         k = self.sines.size
         if capon:
             power = self._capon(cube)
@@ -198,7 +192,7 @@ class MountSamples:
     float32 (F, R, K) (see :class:`RadarMaps`); ``dt_s`` (F,) radar stamp minus LiDAR
     stamp (before the time offset), ``speed_mps``, ``lateral_mps`` and ``yaw_rate_rps``
     (F,) the LiDAR's velocity (along its x and y axes) and yaw rate at the frame;
-    ``capon`` bool (F,) whether the maps are Capon's (a frame fast enough); ``block`` int64
+    ``capon`` bool (F,) whether the maps are Capon's (a moving frame); ``block`` int64
     (F,) the jackknife stretch of each frame."""
 
     cells_xy: np.ndarray
