@@ -21,8 +21,7 @@ rig ``--write-rig`` wrote, labels them again and compares, before and after:
   Each dataset's own labels (``rdbev eval --split all``) are printed too, but they are
   no before/after comparison: the rig decides which cells lie in the radar's field of
   view (the label wedge turns and shifts with the mount) and which radar frame each scan
-  is paired with, so the two APs count different cells with different positive
-  fractions;
+  is paired with, so the two APs count different cells and frames.  The true rig's own AP is printed as what a perfect calibration gives;
 - the labels' agreement with the radar (the report's ``agreement_db.rig``: mean dB
   above its range gate's median of the radar power on LiDAR-occupied cells at the rig's
   pose).
@@ -161,10 +160,12 @@ def main() -> None:
             after = _beamform(fixed, work / "beamform-fixed.zarr")
             ap_before, frames = _matched_ap(reference, dataset, before[0])
             ap_after, frames_after = _matched_ap(reference, fixed, after[0])
+            ap_true = _beamform(reference, work / "beamform-true.zarr")[1]
             print(
                 f"{'':<9} re-ingested with the written rig: beamform AP against the true "
                 f"rig's labels {ap_before:.3f} -> {ap_after:.3f} ({frames} -> {frames_after} "
-                f"scans); against each dataset's own labels {before[1]:.3f} -> {after[1]:.3f} "
+                f"scans; {ap_true:.3f} with the true rig itself); against each dataset's own "
+                f"labels {before[1]:.3f} -> {after[1]:.3f} "
                 f"(occupied fraction {before[2]:.4f} -> {after[2]:.4f}: other cells); "
                 f"labels' agreement with the radar {data['agreement_db']['rig']:.2f} -> "
                 f"{again['agreement_db']['rig']:.2f} dB; verdict then {again['verdict']}",
