@@ -37,8 +37,7 @@ __all__ = [
     "names_path",
     "publish",
     "read_node_attrs",
-    "remove_leftovers",
-    "remove_dead_pid_leftovers",
+    "remove_dead_leftovers",
     "remove_stale_partials",
     "remove_tree",
     "write_json",
@@ -107,53 +106,45 @@ def _alive(owner: Any) -> bool:
         return True  # another writer object of this very process is at work
     try:
         os.kill(pid, 0)
-    except ProcessLookupError:
+    except (ProcessLookupError, OverflowError):  # no such process, or no pid at all
         return False
     except PermissionError:
         return True
     return True
 
 
-def remove_leftovers(folder: Path, match: str = "") -> list[str]:
-    """Remove temporary nodes (``.tmp-<match>*``, ``.old-<match>*``) in ``folder`` left
-    by interrupted writers; nodes of a live writer on this host are kept.  Returns the
-    names removed."""
+def remove_dead_leftovers(folder: Path, name: str | None = None) -> list[str]:
+    """Remove the temporary nodes (folders or files) that interrupted writers left in
+    ``folder``; returns the names removed.
+
+    With ``name``, only ``.tmp-<name>-<pid>`` and ``.old-<name>-<pid>`` (the names
+    :func:`temp_name` and :func:`publish` give a node ``name`` on its way into place),
+    since ``folder`` may hold other files (an export's parent folder).  Without, every
+    ``.tmp-*`` and ``.old-*`` entry of ``folder`` (a folder of the store's own, such as
+    a dataset's ``sequences/``).  Nodes of a live writer on this host are kept: the one
+    its owner file names (:func:`mark_owner`), or with ``name`` and no owner file, the
+    ``<pid>`` its name ends in."""
     removed: list[str] = []
     if not folder.is_dir():
         return removed
+    heads = (TEMP_PREFIX + (name or ""), OLD_PREFIX + (name or ""))
     for entry in sorted(folder.iterdir()):
-        if not entry.name.startswith((TEMP_PREFIX + match, OLD_PREFIX + match)):
+        if not entry.name.startswith(heads):
             continue
-        if _alive(_owner(entry)):
+        if name is not None and not _token(entry.name, name).isdigit():
             continue
-        shutil.rmtree(entry, ignore_errors=True)
+        owner = _owner(entry)
+        if _alive(owner) if owner is not None else name is not None and _pid_alive(entry.name):
+            continue
+        remove_tree(entry, ignore_errors=True)
         removed.append(entry.name)
     return removed
 
 
-def remove_dead_pid_leftovers(
-    folder: Path, name: str, prefixes: tuple[str, ...] = (TEMP_PREFIX,)
-) -> list[str]:
-    """Remove ``<prefix><name>-<pid>`` files or folders in ``folder`` (temporaries written
-    beside ``name`` and renamed into place: ``write_index``'s file, an export's folder)
-    whose process on this host is gone.  Returns the names removed."""
-    removed: list[str] = []
-    if not folder.is_dir():
-        return removed
-    heads = [f"{prefix}{name}-" for prefix in prefixes]
-    for entry in sorted(folder.iterdir()):
-        head = next((h for h in heads if entry.name.startswith(h)), None)
-        pid_text = entry.name[len(head) :] if head else ""
-        if not pid_text.isdigit():
-            continue
-        if _alive({"host": socket.gethostname(), "pid": int(pid_text)}):
-            continue
-        if entry.is_dir() and not entry.is_symlink():
-            shutil.rmtree(entry, ignore_errors=True)
-        else:
-            entry.unlink(missing_ok=True)
-        removed.append(entry.name)
-    return removed
+def _token(entry: str, name: str) -> str:
+    """The token after ``<prefix><name>-`` in the temporary name ``entry``, else ""."""
+    rest = entry[len(TEMP_PREFIX) :] if entry.startswith(TEMP_PREFIX) else entry[len(OLD_PREFIX) :]
+    return rest[len(name) + 1 :] if rest.startswith(f"{name}-") else ""
 
 
 def find_partials(root: Path) -> tuple[list[Path], bool]:
@@ -212,19 +203,19 @@ def remove_stale_partials(root: Path, *, now: float | None = None) -> list[str]:
 
 
 def publish(tmp: Path, final: Path, *, replace: bool) -> None:
-    """Rename the finished node ``tmp`` to ``final``.
+    """Rename the finished node ``tmp`` (a folder, or a file) to ``final``.
 
-    With ``replace`` an existing ``final`` is first renamed aside, then removed, so
-    readers see either the old node or the new one, never a mix.  Without it an
-    existing ``final`` is a :class:`DatasetError`.
+    With ``replace`` an existing ``final`` is first renamed aside (to
+    ``.old-<name>-<pid>``), then removed, so readers see either the old node or the new
+    one, never a mix.  Without it an existing ``final`` is a :class:`DatasetError`, and
+    so is a ``final`` that another process renamed into place meanwhile.
     """
     old: Path | None = None
-    if final.exists():
+    if final.exists() or final.is_symlink():
         if not replace:
             raise DatasetError(f"{final} already exists; not replacing it")
         old = final.with_name(f"{OLD_PREFIX}{final.name}-{os.getpid()}")
-        if old.exists():
-            shutil.rmtree(old)
+        remove_tree(old)
         os.rename(final, old)
     try:
         os.rename(tmp, final)
@@ -235,8 +226,9 @@ def publish(tmp: Path, final: Path, *, replace: bool) -> None:
             raise DatasetError(f"{final} was written by another process meanwhile") from None
         raise
     if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-    (final / _OWNER_FILE).unlink(missing_ok=True)
+        remove_tree(old, ignore_errors=True)
+    if final.is_dir():
+        (final / _OWNER_FILE).unlink(missing_ok=True)
 
 
 def exchange(a: Path, b: Path) -> bool:
@@ -318,6 +310,17 @@ def consolidate(location: str | Path) -> None:
         zarr.consolidate_metadata(store, zarr_format=3)
 
 
-def remove_tree(path: Path) -> None:
-    with contextlib.suppress(FileNotFoundError):
-        shutil.rmtree(path)
+def remove_tree(path: Path, *, ignore_errors: bool = False) -> None:
+    """Remove the folder, file or link ``path``; nothing when it is missing.  With
+    ``ignore_errors`` what cannot be removed stays, as with ``shutil.rmtree``'s (for
+    clean-up that another process may be doing at the same time)."""
+    try:
+        if path.is_symlink() or not path.is_dir():
+            path.unlink()
+        else:
+            shutil.rmtree(path, ignore_errors=ignore_errors)
+    except FileNotFoundError:
+        pass
+    except OSError:
+        if not ignore_errors:
+            raise

@@ -14,6 +14,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from ..errors import DatasetError
+from ._layout import temp_name
 from ._schemas import load_schema
 
 __all__ = [
@@ -70,7 +71,7 @@ def write_index(path: Path, tables: Iterable[pa.Table]) -> int:
     """Write the tables (one per sequence, in order) to ``path`` atomically: to a
     temporary file first, then ``os.replace``, so a reader never sees half an index.
     Returns the number of rows."""
-    tmp = path.with_name(f".tmp-{path.name}-{os.getpid()}")
+    tmp = path.with_name(temp_name(path.name))
     rows = 0
     try:
         with pq.ParquetWriter(tmp, index_schema(), compression="zstd") as writer:

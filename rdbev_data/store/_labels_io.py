@@ -10,7 +10,6 @@ run so remote readers (which use the consolidated metadata) see the new labels.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -27,7 +26,7 @@ from ._fsops import (
     names_path,
     publish,
     read_node_attrs,
-    remove_leftovers,
+    remove_dead_leftovers,
     remove_tree,
 )
 from ._layout import (
@@ -96,8 +95,8 @@ def write_labels(
         )
     store = LocalStore(root)
     zarr.open_group(store, path=f"{SEQUENCES}/{seq_id}/{LABELS}", mode="a", zarr_format=3)
-    remove_leftovers(labels_dir, match=f"{key}-")
-    tmp = labels_dir / temp_name(key, os.getpid())
+    remove_dead_leftovers(labels_dir, key)
+    tmp = labels_dir / temp_name(key)
     remove_tree(tmp)
     try:
         with names_path(tmp):

@@ -14,7 +14,9 @@ crc32c checksum, so corruption is detected when the data is read.
 
 from __future__ import annotations
 
+import os
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,6 +39,7 @@ __all__ = [
     "check_cube_shape",
     "parse_label_key",
     "parse_sequence_id",
+    "sharding_codec",
     "temp_name",
 ]
 
@@ -117,13 +120,21 @@ class ArrayLayout:
         return (SCALAR_FRAMES_PER_CHUNK,), (SCALAR_FRAMES_PER_CHUNK * SCALAR_CHUNKS_PER_SHARD,)
 
     def serializer(self, row_shape: tuple[int, ...]) -> ShardingCodec:
-        """The sharding codec: crc32c on every chunk and on the shard index."""
+        """The sharding codec (:func:`sharding_codec`) with this array's compressor."""
         chunk_shape, _ = self.chunks_and_shards(row_shape)
-        return ShardingCodec(
-            chunk_shape=chunk_shape,
-            codecs=[BytesCodec(), *_compressors(self), Crc32cCodec()],
-            index_codecs=[BytesCodec(), Crc32cCodec()],
-        )
+        return sharding_codec(chunk_shape, _compressors(self))
+
+
+def sharding_codec(chunk_shape: tuple[int, ...], compressors: Sequence[Any]) -> ShardingCodec:
+    """The serializer of every array the toolkit writes (datasets, labels, predictions):
+    chunks of ``chunk_shape`` inside each shard, encoded ``bytes -> compressors ->
+    crc32c``, and the shard index at the shard's end with its own crc32c.  Pass it as
+    ``create_array(..., chunks=<shard shape>, serializer=..., compressors=None)``."""
+    return ShardingCodec(
+        chunk_shape=chunk_shape,
+        codecs=[BytesCodec(), *compressors, Crc32cCodec()],
+        index_codecs=[BytesCodec(), Crc32cCodec()],
+    )
 
 
 def _compressors(layout: ArrayLayout) -> list[Any]:
@@ -193,9 +204,13 @@ def parse_label_key(value: object, *, strict: bool = False) -> str:
     return key
 
 
-def temp_name(name: str, pid: int) -> str:
-    """Name of the folder a node is written under before it is renamed into place."""
-    return f"{TEMP_PREFIX}{name}-{pid}"
+def temp_name(name: str, token: int | str | None = None) -> str:
+    """``.tmp-<name>-<token>``: the name a node (folder or file) ``name`` is written
+    under beside its final place before it is renamed there (:func:`publish`).  The
+    token defaults to this process's id, which tells leftovers of dead writers
+    (:func:`remove_dead_leftovers`); give another (a random one) where one process may
+    write the same node twice at once."""
+    return f"{TEMP_PREFIX}{name}-{os.getpid() if token is None else token}"
 
 
 def check_cube_shape(shape: tuple[int, ...], where: str) -> None:

@@ -41,7 +41,7 @@ from ._layout import (
     parse_sequence_id,
 )
 from ._records import check_root_record
-from ._remote import StoreHandle
+from ._remote import Location
 from ._schemas import schema_problems
 
 __all__ = ["Dataset", "SequenceInfo", "SequenceReader", "open_dataset"]
@@ -64,7 +64,7 @@ def open_dataset(location: str | Path, storage_options: dict[str, Any] | None = 
     Raises :class:`DatasetNotFoundError` when nothing is there and
     :class:`DatasetError` when it is not a finalized rdbev dataset this version reads.
     """
-    handle = StoreHandle(location, storage_options)
+    handle = Location(location, storage_options)
     root = handle.root()
     record = check_root_record(dict(root.attrs), handle.location)
     problems = schema_problems(record, "dataset", "dataset record")
@@ -79,7 +79,7 @@ def open_dataset(location: str | Path, storage_options: dict[str, Any] | None = 
 class Dataset:
     """A finalized rdbev dataset (format 1.x).  See :func:`open_dataset`."""
 
-    def __init__(self, handle: StoreHandle, record: dict[str, Any]) -> None:
+    def __init__(self, handle: Location, record: dict[str, Any]) -> None:
         self._handle = handle
         self.record = record
         self._infos = {
@@ -174,6 +174,19 @@ class Dataset:
         return dict(sorted(counts.items(), key=lambda kv: float(kv[0])))
 
 
+def _scalar_array(
+    rel: str, dtype: type[np.generic], doc: str
+) -> functools.cached_property[np.ndarray]:
+    """A cached property of :class:`SequenceReader`: the per-frame array ``rel`` read
+    whole as ``dtype`` (n,)."""
+
+    def read(self: SequenceReader) -> np.ndarray:
+        return self._scalars(rel, dtype)
+
+    read.__doc__ = f"{np.dtype(dtype).name} (n,): {doc}."
+    return functools.cached_property(read)
+
+
 class SequenceReader:
     """One sequence; arrays open lazily (see the module docstring on processes).
 
@@ -181,7 +194,7 @@ class SequenceReader:
     ``points(i)`` float32 (N, 4) x, y, z, intensity in the LiDAR frame.
     """
 
-    def __init__(self, handle: StoreHandle, info: SequenceInfo) -> None:
+    def __init__(self, handle: Location, info: SequenceInfo) -> None:
         self._handle = handle
         self.info = info
         self.id = info.id
@@ -256,25 +269,10 @@ class SequenceReader:
             dtype
         )
 
-    @functools.cached_property
-    def radar_time_ns(self) -> np.ndarray:
-        """int64 (n,): radar frame times used for sync."""
-        return self._scalars("radar/time_ns", np.int64)
-
-    @functools.cached_property
-    def lidar_time_ns(self) -> np.ndarray:
-        """int64 (n,): LiDAR scan times."""
-        return self._scalars("lidar/time_ns", np.int64)
-
-    @functools.cached_property
-    def radar_sensor_time(self) -> np.ndarray:
-        """uint64 (n,): sensor timestamps as sent."""
-        return self._scalars("radar/sensor_time", np.uint64)
-
-    @functools.cached_property
-    def radar_frame_counter(self) -> np.ndarray:
-        """uint32 (n,): radar frame counters."""
-        return self._scalars("radar/frame_counter", np.uint32)
+    radar_time_ns = _scalar_array("radar/time_ns", np.int64, "radar frame times used for sync")
+    lidar_time_ns = _scalar_array("lidar/time_ns", np.int64, "LiDAR scan times")
+    radar_sensor_time = _scalar_array("radar/sensor_time", np.uint64, "sensor timestamps as sent")
+    radar_frame_counter = _scalar_array("radar/frame_counter", np.uint32, "radar frame counters")
 
     @functools.cached_property
     def lidar_offsets(self) -> np.ndarray:

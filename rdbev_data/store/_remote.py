@@ -1,9 +1,9 @@
 """Where a dataset lives: a local folder or a URL read through fsspec.
 
-A :class:`StoreHandle` names a dataset location and opens the zarr store for the
-current process on first use.  It holds no open file or connection until then and
-reopens after a fork (DataLoader workers) or unpickling, because an aiohttp session
-made in one process must not be used in another.
+A :class:`Location` names where a dataset (or a predictions store) lives and opens its
+zarr store for the current process on first use.  It holds no open file or connection
+until then and reopens after a fork (DataLoader workers) or unpickling, because an
+aiohttp session made in one process must not be used in another.
 
 Remote datasets are opened from their consolidated metadata, so opening costs two
 small requests (a range probe and the root ``zarr.json``) plus one for
@@ -48,8 +48,8 @@ from ._retry import (
 )
 
 __all__ = [
+    "Location",
     "RetryingStore",
-    "StoreHandle",
     "TempHidingStore",
     "is_url",
     "local_path",
@@ -97,8 +97,12 @@ def parse_storage_options(pairs: Iterable[str]) -> dict[str, Any]:
     return options
 
 
-class StoreHandle:
-    """A dataset location; opens its store lazily, once per process."""
+class Location:
+    """A local folder or a URL (read through fsspec with ``storage_options``, which a
+    local path refuses); opens its zarr store lazily, once per process.
+
+    ``location`` is the path or URL as text, ``is_remote`` whether it is a URL.
+    """
 
     def __init__(self, location: str | Path, storage_options: dict[str, Any] | None = None) -> None:
         self.is_remote = is_url(location)
@@ -184,13 +188,29 @@ class StoreHandle:
             )
         return LocalStore(root, read_only=True)
 
-    def _options_error(self, exc: TypeError) -> DatasetError:
-        # fsspec back-ends pass unknown storage options on as keywords; s3fs only when it
-        # first connects.
-        return DatasetError(
-            f"cannot read {self.location!r}: {exc}; check the storage options "
-            f"{sorted(self.storage_options)!r}"
-        )
+    def _open_error(self, exc: Exception) -> DatasetError:
+        """The one line for ``exc``, raised while opening the remote store."""
+        if isinstance(exc, PermissionError):
+            return DatasetError(
+                f"cannot read {self.location!r}: access denied ({exc}); check the credentials "
+                "(e.g. --storage-option key=... --storage-option secret=...)"
+            )
+        if isinstance(exc, ImportError):
+            hint = (
+                "; install the fsspec back-end for this protocol (s3fs for s3://, gcsfs for gs://)"
+            )
+        elif isinstance(exc, TypeError):
+            # fsspec back-ends pass unknown storage options on as keywords; s3fs only when
+            # it first connects.
+            hint = f"; check the storage options {sorted(self.storage_options)!r}"
+        elif isinstance(exc, OSError | ValueError):
+            hint = ""
+        else:  # botocore's: no credentials, no endpoint
+            hint = (
+                "; pass credentials as storage options (key=..., secret=...), anon=true for "
+                "a public bucket, or endpoint_url=... for an S3-compatible server"
+            )
+        return DatasetError(f"cannot read {self.location!r}: {exc}{hint}")
 
     def _open_remote(self) -> Any:
         policy, options = split_retry_options(self.storage_options)
@@ -201,15 +221,8 @@ class StoreHandle:
                 storage_options=backend_options(protocol, policy, options),
                 read_only=True,
             )
-        except ImportError as exc:
-            raise DatasetError(
-                f"cannot read {self.location!r}: {exc}; install the fsspec back-end for "
-                "this protocol (s3fs for s3://, gcsfs for gs://)"
-            ) from None
-        except ValueError as exc:
-            raise DatasetError(f"cannot read {self.location!r}: {exc}") from None
-        except TypeError as exc:
-            raise self._options_error(exc) from None
+        except (ImportError, ValueError, TypeError) as exc:
+            raise self._open_error(exc) from None
         single_try_backend(inner.fs)
         store = RetryingStore(inner, policy, self.location)
         probe = self._probe(store)
@@ -228,21 +241,8 @@ class StoreHandle:
             probe = sync(store.get("zarr.json", default_buffer_prototype(), RangeByteRequest(0, 1)))
         except RemoteReadError:
             raise
-        except PermissionError as exc:
-            raise DatasetError(
-                f"cannot read {self.location!r}: access denied ({exc}); check the credentials "
-                "(e.g. --storage-option key=... --storage-option secret=...)"
-            ) from None
-        except OSError as exc:
-            raise DatasetError(f"cannot read {self.location!r}: {exc}") from None
-        except TypeError as exc:
-            raise self._options_error(exc) from None
-        except _client_errors() as exc:
-            raise DatasetError(
-                f"cannot read {self.location!r}: {exc}; pass credentials as storage options "
-                "(key=..., secret=...), anon=true for a public bucket, or endpoint_url=... "
-                "for an S3-compatible server"
-            ) from None
+        except _probe_errors() as exc:
+            raise self._open_error(exc) from None
         if probe is None:
             raise DatasetNotFoundError(
                 f"no dataset at {self.location!r} (no zarr.json there): check the URL"
@@ -250,13 +250,15 @@ class StoreHandle:
         return probe.to_bytes()
 
 
-def _client_errors() -> tuple[type[Exception], ...]:
-    """Back-end errors that are not OSErrors: botocore's (no credentials, no endpoint)."""
+def _probe_errors() -> tuple[type[Exception], ...]:
+    """What the first read of a remote store raises for a bad location, options or
+    credentials: OS errors, TypeError (unknown storage options) and botocore's errors
+    (no credentials, no endpoint), which are not OSErrors."""
     try:
         from botocore.exceptions import BotoCoreError
     except ImportError:
-        return ()
-    return (BotoCoreError,)
+        return (OSError, TypeError)
+    return (OSError, TypeError, BotoCoreError)
 
 
 class RetryingStore(WrapperStore[Any]):

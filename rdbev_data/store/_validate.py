@@ -54,7 +54,7 @@ from ._layout import (
     parse_sequence_id,
 )
 from ._records import ROOT_KEY
-from ._remote import StoreHandle, TempHidingStore
+from ._remote import Location, TempHidingStore
 from ._retry import RemoteReadError
 from ._schemas import schema_problems
 
@@ -74,7 +74,7 @@ def validate_dataset(
     ``check_data`` reads every chunk to verify its checksum (the slow part).  Raises
     :class:`DatasetNotFoundError` when there is no zarr group at ``location``.
     """
-    handle = StoreHandle(location, storage_options)
+    handle = Location(location, storage_options)
     root = handle.root()
     record = dict(root.attrs).get(ROOT_KEY)
     if not isinstance(record, dict) or record.get("format") != FORMAT_NAME:
@@ -130,7 +130,7 @@ def dataset_warnings(
     writes every file under such a name and renames it), with their count and paths.
     URLs are not listed (no warnings).
     """
-    handle = StoreHandle(location, storage_options)
+    handle = Location(location, storage_options)
     if handle.is_remote:
         return []
     root = Path(handle.location)
@@ -203,7 +203,7 @@ def _rig_cube_shape(record: dict[str, Any]) -> tuple[int, ...] | None:
         return None
 
 
-def _read_index(handle: StoreHandle, problems: list[str]) -> pa.Table | None:
+def _read_index(handle: Location, problems: list[str]) -> pa.Table | None:
     try:
         table = read_index(handle.read_bytes(INDEX_FILE), "index.parquet")
     except DatasetError as exc:

@@ -26,7 +26,6 @@ import re
 import shutil
 from collections.abc import Collection, Iterator
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -47,8 +46,7 @@ from ._fsops import (
     names_path,
     publish,
     read_node_attrs,
-    remove_dead_pid_leftovers,
-    remove_leftovers,
+    remove_dead_leftovers,
     remove_stale_partials,
     remove_tree,
     write_json,
@@ -163,9 +161,9 @@ class DatasetWriter:
                 root.attrs[ROOT_KEY] = record
             root.require_group(SEQUENCES)
         self.removed_leftovers = (
-            remove_leftovers(self.path / SEQUENCES)
-            + remove_leftovers(self.path, match=f"{_STAGING}-")
-            + remove_dead_pid_leftovers(self.path, INDEX_FILE)
+            remove_dead_leftovers(self.path / SEQUENCES)
+            + remove_dead_leftovers(self.path, _STAGING)
+            + remove_dead_leftovers(self.path, INDEX_FILE)
             + remove_stale_partials(self.path)
         )
 
@@ -243,7 +241,7 @@ class DatasetWriter:
         if not ids:
             return
         if self._staging is None:
-            staging = self.path / temp_name(_STAGING, os.getpid())
+            staging = self.path / temp_name(_STAGING)
             remove_tree(staging)
             mark_owner(staging)
             self._staging = staging
@@ -490,7 +488,7 @@ class SequenceWriter:
         self._cube_shape = owner.rig.radar.cube_shape
         check_cube_shape(self._cube_shape, f"rig for sequence {seq_id!r}")
         folder = owner._staging or owner.path / SEQUENCES
-        self._tmp = folder / temp_name(seq_id, os.getpid())
+        self._tmp = folder / temp_name(seq_id)
         self._final = folder / seq_id
         self._group: zarr.Group | None = None
         self._app: dict[str, ShardAppender] = {}
@@ -642,13 +640,8 @@ class SequenceWriter:
             values[name] = np.array([value], dtype)
         return values
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        if exc_type is not None:
+    def __exit__(self, *exc: object) -> None:
+        if exc[0] is not None:
             self._abort()
             return
         try:
