@@ -26,6 +26,7 @@ import sys
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -50,8 +51,10 @@ __all__ = [
     "FrameArray",
     "FrameSource",
     "RowSource",
+    "ShardLayout",
     "frame_source",
     "row_source",
+    "shard_layout",
 ]
 
 _EMPTY = 2**64 - 1  # offset and length of a chunk the shard does not hold
@@ -122,6 +125,35 @@ def _checked_payload(data: bytes | memoryview, what: str) -> memoryview:
     return payload
 
 
+@dataclass(frozen=True)
+class ShardLayout:
+    """How one local array sharded and chunked along axis 0 only lies on disk (made by
+    :func:`shard_layout`).
+
+    ``folder`` holds the array's shard files; ``shape`` and ``dtype`` are the array's,
+    ``fill_value`` stands for chunks not stored; each chunk holds ``chunk_rows`` rows
+    and each shard ``chunks_per_shard`` chunks; ``key_encoding`` names the shard files;
+    ``decoder`` decodes one chunk's payload (its crc32c removed).
+    """
+
+    folder: Path
+    shape: tuple[int, ...]
+    dtype: np.dtype[Any]
+    fill_value: Any
+    chunk_rows: int
+    chunks_per_shard: int
+    key_encoding: ChunkKeyEncoding
+    decoder: Decoder
+
+    @property
+    def row_shape(self) -> tuple[int, ...]:
+        return tuple(self.shape[1:])
+
+    def shard_path(self, shard: int) -> Path:
+        coords = (shard,) + (0,) * len(self.row_shape)
+        return self.folder / self.key_encoding.encode_chunk_key(coords)
+
+
 class _ShardedSource:
     """The shard files of one local sharded array chunked along axis 0 only.
 
@@ -130,33 +162,22 @@ class _ShardedSource:
     is read afresh.  Holds no open file: safe to use after ``fork``.
     """
 
-    def __init__(
-        self,
-        folder: Path,
-        shape: tuple[int, ...],
-        dtype: np.dtype[Any],
-        fill_value: Any,
-        chunk_rows: int,
-        chunks_per_shard: int,
-        key_encoding: ChunkKeyEncoding,
-        decoder: Decoder,
-    ) -> None:
-        self.folder = folder
-        self.n_rows = shape[0]
-        self.row_shape = tuple(shape[1:])
-        self.dtype = dtype
-        self.fill_value = fill_value
-        self.chunk_rows = chunk_rows
-        self.chunks_per_shard = chunks_per_shard
-        self._key_encoding = key_encoding
-        self._decoder = decoder
+    def __init__(self, layout: ShardLayout) -> None:
+        self.layout = layout
+        self.folder = layout.folder
+        self.n_rows = layout.shape[0]
+        self.row_shape = layout.row_shape
+        self.dtype = layout.dtype
+        self.fill_value = layout.fill_value
+        self.chunk_rows = layout.chunk_rows
+        self.chunks_per_shard = layout.chunks_per_shard
+        self._decoder = layout.decoder
         self._indexes: OrderedDict[int, tuple[tuple[int, ...], list[tuple[int, int]]]] = (
             OrderedDict()
         )
 
     def shard_path(self, shard: int) -> Path:
-        coords = (shard,) + (0,) * len(self.row_shape)
-        return self.folder / self._key_encoding.encode_chunk_key(coords)
+        return self.layout.shard_path(shard)
 
     def _read_chunk(self, chunk: int, out: np.ndarray) -> tuple[int, ...] | None:
         """Decode ``chunk`` into ``out`` (C-contiguous, of the chunk's shape); returns the
@@ -222,22 +243,11 @@ class _ShardedSource:
 class FrameSource(_ShardedSource):
     """Reads frame ``i`` (one whole chunk) of one local sharded array."""
 
-    def __init__(
-        self,
-        folder: Path,
-        shape: tuple[int, ...],
-        dtype: np.dtype[Any],
-        fill_value: Any,
-        frames_per_shard: int,
-        key_encoding: ChunkKeyEncoding,
-        decoder: Decoder,
-    ) -> None:
-        super().__init__(
-            folder, shape, dtype, fill_value, 1, frames_per_shard, key_encoding, decoder
-        )
+    def __init__(self, layout: ShardLayout) -> None:
+        super().__init__(layout)
         self.n_frames = self.n_rows
         self.frame_shape = self.row_shape
-        self.frames_per_shard = frames_per_shard
+        self.frames_per_shard = layout.chunks_per_shard
 
     def __repr__(self) -> str:
         return f"FrameSource({str(self.folder)!r}, n_frames={self.n_frames})"
@@ -274,20 +284,8 @@ class RowSource(_ShardedSource):
     a rewritten shard is decoded afresh): read in order, each chunk is decoded once.
     """
 
-    def __init__(
-        self,
-        folder: Path,
-        shape: tuple[int, ...],
-        dtype: np.dtype[Any],
-        fill_value: Any,
-        chunk_rows: int,
-        chunks_per_shard: int,
-        key_encoding: ChunkKeyEncoding,
-        decoder: Decoder,
-    ) -> None:
-        super().__init__(
-            folder, shape, dtype, fill_value, chunk_rows, chunks_per_shard, key_encoding, decoder
-        )
+    def __init__(self, layout: ShardLayout) -> None:
+        super().__init__(layout)
         self._chunks: OrderedDict[int, tuple[tuple[int, ...] | None, np.ndarray]] = OrderedDict()
         self._raw = bytearray()
         self._lock = threading.Lock()  # the cache and buffers are reused across reads
@@ -345,10 +343,9 @@ def _endian_ok(codec: BytesCodec, dtype: np.dtype[Any]) -> bool:
     return codec.endian == Endian.little or (codec.endian is None and dtype.itemsize == 1)
 
 
-def _layout_of(array: zarr.Array) -> tuple[Any, ...] | None:
-    """(folder, shape, dtype, fill value, rows per chunk, chunks per shard, chunk key
-    encoding, decoder) of a local array sharded and chunked along axis 0 only, with
-    the codecs this package writes; None for anything else."""
+def shard_layout(array: zarr.Array) -> ShardLayout | None:
+    """The :class:`ShardLayout` of ``array`` when it is local, sharded and chunked along
+    axis 0 only, with the codecs this package writes; None for anything else."""
     store = array.store_path.store
     meta = array.metadata
     if type(store) is not LocalStore or not isinstance(meta, ArrayV3Metadata):
@@ -388,37 +385,36 @@ def _layout_of(array: zarr.Array) -> tuple[Any, ...] | None:
     decoder = _copy_into if len(inner) == 2 else DECODERS.get(type(inner[1]))
     if decoder is None:
         return None
-    return (
-        Path(store.root) / array.store_path.path,
-        shape,
-        dtype,
-        meta.fill_value,
-        chunk_rows,
-        int(grid.chunk_shape[0]) // chunk_rows,
-        meta.chunk_key_encoding,
-        decoder,
+    return ShardLayout(
+        folder=Path(store.root) / array.store_path.path,
+        shape=shape,
+        dtype=dtype,
+        fill_value=meta.fill_value,
+        chunk_rows=chunk_rows,
+        chunks_per_shard=int(grid.chunk_shape[0]) // chunk_rows,
+        key_encoding=meta.chunk_key_encoding,
+        decoder=decoder,
     )
 
 
 def frame_source(array: zarr.Array) -> FrameSource | None:
     """A :class:`FrameSource` for ``array`` when it is local, one frame per chunk and
     laid out as this package writes it; None otherwise (read it through zarr)."""
-    layout = _layout_of(array)
-    if layout is None or layout[4] != 1:
+    layout = shard_layout(array)
+    if layout is None or layout.chunk_rows != 1:
         return None
-    folder, shape, dtype, fill_value, _, per_shard, key_encoding, decoder = layout
-    return FrameSource(folder, shape, dtype, fill_value, per_shard, key_encoding, decoder)
+    return FrameSource(layout)
 
 
 def row_source(array: zarr.Array) -> RowSource | None:
     """A :class:`RowSource` for ``array`` when it is local, 2-D and laid out as this
     package writes it; None otherwise (read it through zarr)."""
-    layout = _layout_of(array)
-    if layout is None or len(layout[1]) != 2:
+    layout = shard_layout(array)
+    if layout is None or len(layout.shape) != 2:
         return None
-    if layout[4] * layout[1][1] * layout[2].itemsize > _MAX_CHUNK_BYTES:
+    if layout.chunk_rows * layout.shape[1] * layout.dtype.itemsize > _MAX_CHUNK_BYTES:
         return None  # a hostile chunk size must not make the cache allocate it
-    return RowSource(*layout)
+    return RowSource(layout)
 
 
 class FrameArray(CheckedArray):

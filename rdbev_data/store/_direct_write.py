@@ -4,7 +4,7 @@ Writing one shard of 64 label frames (2.4 MB of states) through zarr-python 3.1 
 about 4.5x the zstd compression and crc32c of its chunks (0.93 against 0.20 ms per
 frame, measured on the 2-core build machine at load 12): most of ``rdbev labels``'
 time besides reading points and labelling.  For integer arrays laid out as this
-package writes them (``_direct``'s layout check) with zstd chunks, :class:`ShardWriter`
+package writes them (``_direct.shard_layout``) with zstd chunks, :class:`ShardWriter`
 encodes a shard the way zarr does: chunks in order, each zstd-compressed at the
 codec's level with its crc32c appended, chunks equal to the fill value left out, the
 index of (offset, length) pairs with its crc32c at the end, no file when every chunk
@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import os
 import struct
-from pathlib import Path
-from typing import Any
 
 import crc32c
 import numcodecs.zstd
@@ -27,7 +25,7 @@ import zarr
 from zarr.codecs import ShardingCodec, ZstdCodec
 from zarr.core.metadata.v3 import ArrayV3Metadata
 
-from ._direct import _EMPTY, _layout_of
+from ._direct import _EMPTY, ShardLayout, shard_layout
 
 __all__ = ["ShardWriter", "shard_writer"]
 
@@ -37,32 +35,16 @@ _CRC = struct.Struct("<I")
 class ShardWriter:
     """Writes whole shards of one local sharded integer array with zstd chunks."""
 
-    def __init__(
-        self,
-        folder: Path,
-        row_shape: tuple[int, ...],
-        dtype: np.dtype[Any],
-        fill_value: Any,
-        chunk_rows: int,
-        chunks_per_shard: int,
-        key_encoding: Any,
-        level: int,
-        checksum: bool,
-    ) -> None:
-        self.folder = folder
-        self.row_shape = row_shape
-        self.dtype = dtype
-        self.fill_value = dtype.type(fill_value)
-        self.chunk_rows = chunk_rows
-        self.chunks_per_shard = chunks_per_shard
-        self.rows_per_shard = chunk_rows * chunks_per_shard
-        self._key_encoding = key_encoding
+    def __init__(self, layout: ShardLayout, level: int, checksum: bool) -> None:
+        self.layout = layout
+        self.row_shape = layout.row_shape
+        self.dtype = layout.dtype
+        self.fill_value = layout.dtype.type(layout.fill_value)
+        self.chunk_rows = layout.chunk_rows
+        self.chunks_per_shard = layout.chunks_per_shard
+        self.rows_per_shard = layout.chunk_rows * layout.chunks_per_shard
         self._level = level
         self._checksum = checksum
-
-    def shard_path(self, shard: int) -> Path:
-        coords = (shard,) + (0,) * len(self.row_shape)
-        return self.folder / self._key_encoding.encode_chunk_key(coords)
 
     def write(self, shard: int, rows: np.ndarray) -> None:
         """Write ``rows`` (at most a shard's rows, of the array's row shape and dtype)
@@ -94,7 +76,7 @@ class ShardWriter:
             parts += (data, _CRC.pack(crc32c.crc32c(data)))
             index[k] = (offset, len(data) + _CRC.size)
             offset += len(data) + _CRC.size
-        path = self.shard_path(shard)
+        path = self.layout.shard_path(shard)
         if not parts:
             path.unlink(missing_ok=True)
             return
@@ -114,23 +96,12 @@ class ShardWriter:
 def shard_writer(array: zarr.Array) -> ShardWriter | None:
     """A :class:`ShardWriter` for ``array`` when it is local, of integers (or bools),
     zstd-compressed and laid out as this package writes it; None otherwise."""
-    layout = _layout_of(array)
-    if layout is None or layout[2].kind not in "biu":
+    layout = shard_layout(array)
+    if layout is None or layout.dtype.kind not in "biu":
         return None
-    folder, shape, dtype, fill_value, chunk_rows, per_shard, key_encoding, _ = layout
     meta = array.metadata  # a v3 array sharded with inner codecs bytes, zstd, crc32c
     sharding = meta.codecs[0] if isinstance(meta, ArrayV3Metadata) else None
     codec = sharding.codecs[1] if isinstance(sharding, ShardingCodec) else None
     if not isinstance(codec, ZstdCodec):
         return None
-    return ShardWriter(
-        folder,
-        tuple(shape[1:]),
-        dtype,
-        fill_value,
-        chunk_rows,
-        per_shard,
-        key_encoding,
-        codec.level,
-        codec.checksum,
-    )
+    return ShardWriter(layout, codec.level, codec.checksum)
