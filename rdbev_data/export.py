@@ -32,8 +32,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime
-import os
-import shutil
 import time
 import warnings
 from collections.abc import Sequence
@@ -54,10 +52,23 @@ from zarr.storage import LocalStore
 
 from . import __version__
 from .errors import DatasetError, LabelError
-from .store import CheckedArray, Dataset, SequenceReader, consolidate, open_dataset, parse_label_key
-from .store._fsops import remove_dead_pid_leftovers
-from .store._layout import INDEX_FILE, OLD_PREFIX, SEQUENCE_ARRAYS, TEMP_PREFIX
-from .store._records import ROOT_KEY
+from .store import (
+    INDEX_FILE,
+    ROOT_KEY,
+    SEQUENCE_ARRAYS,
+    CheckedArray,
+    Dataset,
+    SequenceReader,
+    consolidate,
+    is_url,
+    local_path,
+    open_dataset,
+    parse_label_key,
+    publish,
+    remove_dead_leftovers,
+    remove_tree,
+    temp_name,
+)
 
 __all__ = ["BLOCK_BYTES", "ExportReport", "export_dataset"]
 
@@ -115,9 +126,9 @@ def export_dataset(
     target = _check_out(out, ds, overwrite)
     readers = [ds.sequence(seq_id) for seq_id in _select_sequences(ds, split, sequences)]
     labels = _select_labels(readers, resolutions)
-    tmp = target.with_name(f"{TEMP_PREFIX}{target.name}-{os.getpid()}")
-    remove_dead_pid_leftovers(target.parent, target.name, (TEMP_PREFIX, OLD_PREFIX))
-    _remove_tree(tmp)
+    tmp = target.with_name(temp_name(target.name))
+    remove_dead_leftovers(target.parent, target.name)
+    remove_tree(tmp)
     try:
         tmp.mkdir(parents=True)
         root = zarr.open_group(LocalStore(tmp), mode="w", zarr_format=2 if zarr_format == 2 else 3)
@@ -134,9 +145,9 @@ def export_dataset(
         else:
             consolidate(tmp)
         written = _tree_bytes(tmp)
-        _publish(tmp, target)
+        publish(tmp, target, replace=True)
     except BaseException:
-        _remove_tree(tmp)
+        remove_tree(tmp)
         raise
     return ExportReport(
         source=ds.location,
@@ -154,14 +165,14 @@ def export_dataset(
 
 def _check_out(out: str | Path, ds: Dataset, overwrite: bool) -> Path:
     text = str(out)
-    if "://" in text and not text.startswith("file://"):
+    if is_url(text):
         raise DatasetError(
             f"cannot export to {text!r}: export writes local folders only; upload the copy afterwards"
         )
-    target = Path(text.removeprefix("file://")).expanduser().absolute()
+    target = local_path(text, "export to").absolute()
     if not target.name or target.name in (".", ".."):
         raise DatasetError(f"output {text!r} names no folder; give a path like out/copy.zarr")
-    if "://" not in ds.location:
+    if not is_url(ds.location):
         source, resolved = Path(ds.location).resolve(), target.resolve()
         if resolved == source or source in resolved.parents or resolved in source.parents:
             raise DatasetError(
@@ -376,30 +387,6 @@ def _write_index(ds: Dataset, seq_ids: list[str], path: Path) -> None:
         table.schema.get_field_index("frame"), table.schema.field("frame"), frames
     )
     pq.write_table(chosen, path, compression="zstd")
-
-
-def _publish(tmp: Path, target: Path) -> None:
-    """Rename ``tmp`` to ``target``, moving an earlier export aside first."""
-    old = None
-    if target.exists() or target.is_symlink():
-        old = target.with_name(f"{OLD_PREFIX}{target.name}-{os.getpid()}")
-        _remove_tree(old)
-        os.rename(target, old)
-    try:
-        os.rename(tmp, target)
-    except OSError:
-        if old is not None:
-            os.rename(old, target)
-        raise
-    if old is not None:
-        _remove_tree(old)
-
-
-def _remove_tree(path: Path) -> None:
-    if path.is_symlink() or path.is_file():
-        path.unlink()
-    elif path.exists():
-        shutil.rmtree(path)
 
 
 def _tree_bytes(folder: Path) -> int:

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import click
 
-from rdbev_data.eval import evaluate, format_report
-from rdbev_data.eval.evaluation import open_dataset_arg
+from rdbev_data.eval import evaluate, format_report, open_dataset_arg
 from rdbev_data.store import parse_storage_options
 
 from .._common import (

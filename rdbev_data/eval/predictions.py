@@ -20,9 +20,12 @@ sequence is written under a temporary name (``sequences/.tmp-<id>-<token>``, one
 attempt) and renamed into place only when all its frames are in, so an interrupted run
 never leaves a sequence that looks complete; readers ignore names starting with ".".
 Closing the writer consolidates the metadata into the root ``zarr.json``, so a store
-served over HTTP or S3 opens like a dataset (:class:`~rdbev_data.store._remote.StoreHandle`:
-a few requests, whole-file reads from servers without range support) and needs no
-directory listing.
+served over HTTP or S3 opens like a dataset (:class:`~rdbev_data.store.Location`: a
+few requests, whole-file reads from servers without range support) and needs no
+directory listing.  The temporary names, the rename into place and the codecs are the
+store's (:func:`~rdbev_data.store.temp_name`, :func:`~rdbev_data.store.publish`,
+:func:`~rdbev_data.store.sharding_codec`), so a dataset and a predictions store are
+written the same way.
 
 Sequences can be written by independent tasks (:mod:`rdbev_data.parallel`): the
 coordinator's :class:`PredictionWriter` creates the store and the record and hands out
@@ -38,8 +41,6 @@ while it may still be writing.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import uuid
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -48,14 +49,25 @@ from typing import Any
 
 import numpy as np
 import zarr
-from zarr.codecs import BytesCodec, Crc32cCodec, ShardingCodec, ZstdCodec
+from zarr.codecs import ZstdCodec
 from zarr.storage import LocalStore
 
 from .. import __version__
 from ..config import GridSpec, format_res
 from ..errors import DatasetError, DatasetNotFoundError, EvalError
-from ..store import RemoteReadError, consolidate
-from ..store._remote import StoreHandle, is_url
+from ..store import (
+    Location,
+    RemoteReadError,
+    consolidate,
+    is_url,
+    local_path,
+    publish,
+    read_node_attrs,
+    remove_dead_leftovers,
+    remove_tree,
+    sharding_codec,
+    temp_name,
+)
 
 __all__ = [
     "PREDICTIONS_FORMAT",
@@ -73,7 +85,6 @@ PREDICTIONS_FORMAT_VERSION = "1.0"
 _SUPPORTED_MAJOR = 1
 ATTR_KEY = "rdbev_predictions"
 SEQUENCES = "sequences"
-TEMP_PREFIX = ".tmp-"
 PROB = "prob"
 PROB_DIMS = ("frame", "x", "y")
 FRAMES_PER_SHARD = 64
@@ -115,7 +126,7 @@ class PredictionWriter:
             raise EvalError(
                 f"producer is not JSON-serialisable ({exc}); use plain values"
             ) from None
-        self.path = Path(str(path).removeprefix("file://"))
+        self.path = local_path(path, "write predictions to")
         self.grid = grid
         self.dtype = str(np.dtype(dtype))
         self._split = split
@@ -201,7 +212,7 @@ class PredictionWriter:
         its metadata (every task has ended: all groups are in)."""
         if self._closed:
             return
-        _remove_temporaries(self.path / SEQUENCES)
+        remove_dead_leftovers(self.path / SEQUENCES)  # groups of failed attempts
         splits = sorted(set(self._written.values()))
         if self._split is None:
             self.record["split"] = splits[0] if len(splits) == 1 else "mixed"
@@ -237,18 +248,19 @@ def write_sequence_group(target: SequenceTarget, probs: Iterable[np.ndarray]) ->
     final = sequences / target.seq_id
     if _is_complete(final, target.n_frames):
         return target.n_frames
-    tmp_name = f"{TEMP_PREFIX}{target.seq_id}-{uuid.uuid4().hex[:12]}"
+    # One name per attempt: attempts of one task may run at once in one process.
+    tmp_name = temp_name(target.seq_id, uuid.uuid4().hex[:12])
     tmp = sequences / tmp_name
     try:
         _write_frames(target, f"{SEQUENCES}/{tmp_name}", probs)
         try:
-            os.rename(tmp, final)
-        except OSError:
+            publish(tmp, final, replace=False)
+        except DatasetError:
             if not _is_complete(final, target.n_frames):
                 raise
-            shutil.rmtree(tmp)  # a concurrent attempt of this task finished first
+            remove_tree(tmp)  # a concurrent attempt of this task finished first
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        remove_tree(tmp, ignore_errors=True)
         raise
     return target.n_frames
 
@@ -268,11 +280,7 @@ def _write_frames(target: SequenceTarget, group_path: str, probs: Iterable[np.nd
         shape=(n_frames, *shape),
         dtype=target.dtype,
         chunks=(FRAMES_PER_SHARD, *shape),
-        serializer=ShardingCodec(
-            chunk_shape=(1, *shape),
-            codecs=[BytesCodec(), ZstdCodec(level=3), Crc32cCodec()],
-            index_codecs=[BytesCodec(), Crc32cCodec()],
-        ),
+        serializer=sharding_codec((1, *shape), [ZstdCodec(level=3)]),
         compressors=None,
         fill_value=0,
         dimension_names=PROB_DIMS,
@@ -300,27 +308,8 @@ def _write_frames(target: SequenceTarget, group_path: str, probs: Iterable[np.nd
 
 def _is_complete(seq_dir: Path, n_frames: int) -> bool:
     """Whether ``seq_dir`` holds a finished group of ``n_frames`` frames."""
-    try:
-        meta = json.loads((seq_dir / "zarr.json").read_text("utf-8"))
-    except FileNotFoundError:
-        return False
-    except (OSError, ValueError) as exc:
-        raise EvalError(f"{seq_dir / 'zarr.json'}: unreadable zarr metadata ({exc})") from None
-    attrs = meta.get("attributes") if isinstance(meta, dict) else None
-    return (
-        isinstance(attrs, dict)
-        and attrs.get("complete") is True
-        and attrs.get("n_frames") == n_frames
-    )
-
-
-def _remove_temporaries(sequences: Path) -> None:
-    """Remove the temporary groups of failed attempts (every task has ended by now)."""
-    if not sequences.is_dir():
-        return
-    for entry in sequences.iterdir():
-        if entry.name.startswith(TEMP_PREFIX):
-            shutil.rmtree(entry, ignore_errors=True)
+    attrs = read_node_attrs(seq_dir)
+    return attrs is not None and attrs.get("complete") is True and attrs.get("n_frames") == n_frames
 
 
 def _check_frame(frame: np.ndarray, shape: tuple[int, int], seq_id: str, index: int) -> np.ndarray:
@@ -354,7 +343,7 @@ def _prepare_path(path: Path, overwrite: bool) -> None:
         record = None
     if not isinstance(record, dict) or record.get("format") != PREDICTIONS_FORMAT:
         raise EvalError(f"{path}: exists and is not a predictions store; refusing to replace it")
-    shutil.rmtree(path)
+    remove_tree(path)
 
 
 class Predictions:
@@ -432,7 +421,7 @@ def open_predictions(
     """
     location = str(path)
     remote = is_url(location)
-    root = _open_root(StoreHandle(location, storage_options if remote else None), location)
+    root = _open_root(Location(location, storage_options if remote else None), location)
     record = root.attrs.get(ATTR_KEY)
     if not isinstance(record, dict) or record.get("format") != PREDICTIONS_FORMAT:
         raise EvalError(f"{location}: a Zarr group but not an rdbev predictions store")
@@ -445,7 +434,7 @@ def open_predictions(
     return Predictions(location, root, dict(record))
 
 
-def _open_root(handle: StoreHandle, location: str) -> zarr.Group:
+def _open_root(handle: Location, location: str) -> zarr.Group:
     """The root group behind ``handle``; access and storage-option errors pass through."""
     try:
         handle.store()

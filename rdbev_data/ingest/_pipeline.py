@@ -17,7 +17,7 @@ import re
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -26,6 +26,8 @@ from ..errors import SourceError
 from ..records import CubeFrame, LidarFrame, PairResult
 from ._frames import DecodeCounts, iter_lidar_frames, iter_radar_frames, radar_time, scan_times
 from ._select import select_streams
+
+T = TypeVar("T")
 
 # Files that sit beside logs (a simulator's rig.toml and truth, notes) and are not logs.
 _NOT_LOG_SUFFIXES = {".toml", ".npz", ".json", ".yaml", ".yml", ".txt", ".md", ".png", ".csv"}
@@ -212,28 +214,35 @@ def _paired_frames(
     lidar_it = iter_lidar_frames(recording, selection, counts)
     radar_buf: dict[int, CubeFrame] = {}
     lidar_buf: dict[int, LidarFrame | None] = {}
+    name = recording_name(recording)
     for k in range(len(pairs)):
-        while k not in radar_buf:
-            try:
-                ordinal, frame = next(radar_it)
-            except StopIteration:
-                raise SourceError(
-                    f"{recording_name(recording)}: radar frame {int(pairs.radar_index[k])} "
-                    "seen in pass 1 is missing in pass 2; the log changed while ingesting"
-                ) from None
-            if ordinal in radar_pair:
-                radar_buf[radar_pair[ordinal]] = frame
-        while k not in lidar_buf:
-            try:
-                ordinal, lframe = next(lidar_it)
-            except StopIteration:
-                raise SourceError(
-                    f"{recording_name(recording)}: LiDAR frame {int(pairs.lidar_index[k])} "
-                    "seen in pass 1 is missing in pass 2; the log changed while ingesting"
-                ) from None
-            if ordinal in lidar_pair:
-                lidar_buf[lidar_pair[ordinal]] = lframe
+        _buffer_until(
+            k, radar_buf, radar_it, radar_pair, f"{name}: radar frame {int(pairs.radar_index[k])}"
+        )
+        _buffer_until(
+            k, lidar_buf, lidar_it, lidar_pair, f"{name}: LiDAR frame {int(pairs.lidar_index[k])}"
+        )
         yield k, radar_buf.pop(k), lidar_buf.pop(k)
+
+
+def _buffer_until(
+    k: int,
+    buffer: dict[int, T],
+    frames: Iterator[tuple[int, T]],
+    pair_of: dict[int, int],
+    what: str,
+) -> None:
+    """Read ``frames`` ((ordinal, frame) in log order) into ``buffer`` (pair index ->
+    frame, for the ordinals ``pair_of`` pairs) until pair ``k``'s frame, ``what``, is in."""
+    while k not in buffer:
+        try:
+            ordinal, frame = next(frames)
+        except StopIteration:
+            raise SourceError(
+                f"{what} seen in pass 1 is missing in pass 2; the log changed while ingesting"
+            ) from None
+        if ordinal in pair_of:
+            buffer[pair_of[ordinal]] = frame
 
 
 def recording_name(recording: Any) -> str:
@@ -393,8 +402,7 @@ def ingest(
     from ..parallel import make_executor
     from ..sources import open_recording
     from ..split import assign_splits
-    from ..store import DatasetWriter
-    from ..store._remote import local_path
+    from ..store import DatasetWriter, local_path
 
     notify = progress or _noop
     recordings, skipped = expand_inputs(paths)
