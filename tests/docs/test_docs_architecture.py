@@ -1,6 +1,6 @@
 """docs/ARCHITECTURE.md against the code: the table of which unit may import which is
-the import graph of rdbev_data and the CLI, and its list of exceptions to the import
-rule is exactly the set of imports that break it."""
+the import graph of rdbev_data and the CLI, and no unit imports a name another unit does
+not export (the import rule has no exceptions; tests and benchmarks are not checked)."""
 
 from __future__ import annotations
 
@@ -39,14 +39,6 @@ def documented_graph() -> dict[str, set[str]]:
     }
 
 
-def documented_exceptions() -> set[tuple[str, str, str]]:
-    return {
-        (next(iter(_names(where))), next(iter(_names(module))), name)
-        for where, module, names in _rows("**Exceptions today.**")
-        for name in _names(names)
-    }
-
-
 def _unit_of(path: Path) -> str:
     parts = path.relative_to(REPO).with_suffix("").parts
     if parts[0] == "cli":
@@ -60,10 +52,15 @@ def _unit_of(path: Path) -> str:
 def _imports(path: Path) -> list[tuple[str, list[str]]]:
     """(absolute module, imported names) of every import of rdbev in ``path``, lazy
     imports inside functions included."""
-    rel = path.relative_to(REPO).with_suffix("").parts
+    return _imports_in(path.relative_to(REPO).as_posix(), path.read_text("utf-8"))
+
+
+def _imports_in(rel_path: str, text: str) -> list[tuple[str, list[str]]]:
+    """:func:`_imports` of the source ``text`` of the file ``rel_path`` (from the repo root)."""
+    rel = Path(rel_path).with_suffix("").parts
     package = ["rdbev_cli", *rel[1:-1]] if rel[0] == "cli" else list(rel[:-1])
     found = []
-    for node in ast.walk(ast.parse(path.read_text("utf-8"))):
+    for node in ast.walk(ast.parse(text)):
         if isinstance(node, ast.ImportFrom):
             base = package[: len(package) - node.level + 1] if node.level else []
             module = ".".join([*base, node.module] if node.module else base)
@@ -119,22 +116,37 @@ def _exported(package: str) -> set[str]:
     return set()
 
 
-def actual_exceptions() -> set[tuple[str, str, str]]:
-    """Imports of a name from another unit's submodule that its ``__init__`` does not
-    export (or of a private name from a module unit)."""
+def private_imports(
+    rel_path: str, imports: list[tuple[str, list[str]]]
+) -> set[tuple[str, str, str]]:
+    """The ``imports`` of the file ``rel_path`` that break the rule, as (file, module,
+    name): anything from another unit's private module (``_x.py``), a name from its
+    public submodule that the unit's ``__init__`` does not export, a private name from a
+    module unit."""
+    unit = _unit_of(REPO / rel_path)
     found = set()
+    for module, names in imports:
+        parts = module.split(".")
+        if len(parts) < 2 or parts[1] == unit:
+            continue
+        is_package = (REPO / "rdbev_data" / parts[1]).is_dir()
+        public = _exported(parts[1]) if is_package else set()
+        in_private_module = any(part.startswith("_") for part in parts[2:])
+        for name in names:
+            if is_package:
+                private = in_private_module or (len(parts) > 2 and name not in public)
+            else:
+                private = name.startswith("_")
+            if private:
+                found.add((rel_path, module, name))
+    return found
+
+
+def actual_private_imports() -> set[tuple[str, str, str]]:
+    found: set[tuple[str, str, str]] = set()
     for path in _sources():
-        unit = _unit_of(path)
-        for module, names in _imports(path):
-            parts = module.split(".")
-            if len(parts) < 2 or parts[1] == unit:
-                continue
-            is_package = (REPO / "rdbev_data" / parts[1]).is_dir()
-            public = _exported(parts[1]) if is_package else set()
-            for name in names:
-                private = (len(parts) > 2 and name not in public) if is_package else name[0] == "_"
-                if private:
-                    found.add((path.relative_to(REPO).as_posix(), module, name))
+        rel_path = path.relative_to(REPO).as_posix()
+        found |= private_imports(rel_path, _imports(path))
     return found
 
 
@@ -154,14 +166,29 @@ def test_import_graph_matches_the_table() -> None:
     assert not unused, f"allowed imports no longer made: {unused}; {HINT}"
 
 
-def test_exceptions_to_the_import_rule_are_listed() -> None:
-    documented, actual = documented_exceptions(), actual_exceptions()
-    assert actual - documented == set(), f"private imports not listed; {HINT}"
-    assert documented - actual == set(), f"listed exceptions that are gone; {HINT}"
+def test_no_unit_imports_another_units_private_names() -> None:
+    found = sorted(actual_private_imports())
+    assert found == [], (
+        f"private imports across units (file, module, name): {found}; import the name "
+        "from the unit's package, exporting it there (its __init__'s __all__) if need be"
+    )
 
 
 def test_the_checks_see_a_private_import() -> None:
-    assert ("rdbev_data/export.py", "rdbev_data.store._records", "ROOT_KEY") in (
-        actual_exceptions()
+    source = (
+        "from .store import open_dataset\n"
+        "from .store._records import ROOT_KEY\n"
+        "from .split import _private\n"
+        "from .eval.metrics import average_precision\n"
+        "def f():\n"
+        "    from rdbev_data.store._remote import local_path\n"
     )
+    found = private_imports("rdbev_data/export.py", _imports_in("rdbev_data/export.py", source))
+    assert found == {
+        ("rdbev_data/export.py", "rdbev_data.store._records", "ROOT_KEY"),
+        ("rdbev_data/export.py", "rdbev_data.split", "_private"),
+        ("rdbev_data/export.py", "rdbev_data.store._remote", "local_path"),
+    }
+    assert private_imports("cli/commands/eval.py", [("rdbev_data.eval.evaluation", ["x"])])
+    assert not private_imports("rdbev_data/store/_x.py", [("rdbev_data.store._fsops", ["x"])])
     assert "sources" in actual_graph()["ingest"]
