@@ -18,11 +18,15 @@ from __future__ import annotations
 import argparse
 import resource
 import time
+from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 import numpy as np
 
 from rdbev_data.config import GridSpec, default_rig
-from rdbev_data.eval import EvalAccumulator, binning_for
+from rdbev_data.eval import EvalAccumulator, EvalResult, binning_for
+
+T = TypeVar("T")
 
 
 def _frames(
@@ -33,6 +37,20 @@ def _frames(
     logits = rng.normal(-2.5, 1.5, states.shape) + 2.0 * (states == 3)
     probs = (1.0 / (1.0 + np.exp(-logits))).astype(dtype)
     return probs, states
+
+
+def _timed(work: Callable[[], T]) -> tuple[T, float]:
+    """What ``work()`` returns, and the seconds it took."""
+    t0 = time.perf_counter()
+    out = work()
+    return out, time.perf_counter() - t0
+
+
+def _accumulate(
+    acc: EvalAccumulator, probs: Sequence[np.ndarray], states: Sequence[np.ndarray], n: int
+) -> None:
+    for i in range(n):
+        acc.update(probs[i % len(probs)], states[i % len(states)])
 
 
 def _peak_rss_mb() -> float:
@@ -47,15 +65,14 @@ def bench_vs_sklearn(cells: int, grid: GridSpec) -> None:
     probs, states = _frames(rng, n_frames, grid, np.float16, (0.0, 0.0, 0.95, 0.05))
     radar = default_rig().radar
     acc = EvalAccumulator.for_grid(grid, radar)
-    t0 = time.perf_counter()
-    for i in range(n_frames):
-        acc.update(probs[i], states[i])
-    ours = acc.result()
-    t_ours = time.perf_counter() - t0
+
+    def evaluate() -> EvalResult:
+        _accumulate(acc, probs, states, n_frames)
+        return acc.result()
+
+    ours, t_ours = _timed(evaluate)
     m = states >= 2
-    t0 = time.perf_counter()
-    ref = average_precision_score(states[m] == 3, probs[m].astype(np.float64))
-    t_sk = time.perf_counter() - t0
+    ref, t_sk = _timed(lambda: average_precision_score(states[m] == 3, probs[m].astype(np.float64)))
     total = n_frames * grid.height * grid.width
     print(
         f"[2] {total / 1e6:.1f} M cells, all in M_sup, float16: "
@@ -70,13 +87,8 @@ def bench_stream(cells: int, grid: GridSpec, dtype: type) -> None:
     pool_probs, pool_states = _frames(rng, 64, grid, dtype, (0.4, 0.2, 0.38, 0.02))
     n_frames = cells // (grid.height * grid.width)
     acc = EvalAccumulator.for_grid(grid, default_rig().radar, binning=binning_for(dtype))
-    t0 = time.perf_counter()
-    for i in range(n_frames):
-        acc.update(pool_probs[i % 64], pool_states[i % 64])
-    t_update = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    r = acc.result()
-    t_result = time.perf_counter() - t0
+    _, t_update = _timed(lambda: _accumulate(acc, pool_probs, pool_states, n_frames))
+    r, t_result = _timed(acc.result)
     total = n_frames * grid.height * grid.width
     print(
         f"[1] {total / 1e6:.1f} M cells streamed as {n_frames} frames, {np.dtype(dtype).name}: "

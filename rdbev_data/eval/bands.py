@@ -60,13 +60,7 @@ class Band:
         return (values >= self.lo) & upper
 
     def to_dict(self) -> dict[str, object]:
-        return {
-            "quantity": self.quantity,
-            "lo": self.lo,
-            "hi": self.hi,
-            "closed_hi": self.closed_hi,
-            "label": self.label,
-        }
+        return {key: getattr(self, key) for key in ("quantity", "lo", "hi", "closed_hi", "label")}
 
 
 PAPER_BANDS: tuple[Band, ...] = (

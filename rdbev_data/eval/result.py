@@ -50,19 +50,7 @@ class BandResult:
     curve: PRCurve | None = None
 
     def to_dict(self, include_curves: bool = False) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "label": self.label,
-            "ap": self.ap,
-            "iou": self.iou,
-            "pos_frac": self.pos_frac,
-            "cells": self.cells,
-            "positives": self.positives,
-            "ap_error_bound": self.ap_error_bound,
-            "definition": self.definition,
-        }
-        if include_curves:
-            out["curve"] = self.curve.to_dict() if self.curve is not None else None
-        return out
+        return _as_dict(self, _BAND_KEYS, include_curves)
 
 
 @dataclass(frozen=True)
@@ -104,29 +92,52 @@ class EvalResult:
         raise KeyError(f"no band {name!r}; bands: {[b.name for b in self.bands]}")
 
     def to_dict(self, include_curves: bool = False) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "method": self.method,
-            "ap": self.ap,
-            "iou": self.iou,
-            "threshold": self.threshold,
-            "uhr": self.uhr,
-            "pos_frac": self.pos_frac,
-            "cells": self.cells,
-            "positives": self.positives,
-            "unknown_cells": self.unknown_cells,
-            "frames": self.frames,
-            "sequences": self.sequences,
-            "bands": {b.name: b.to_dict(include_curves) for b in self.bands},
-            "ap_error_bound": self.ap_error_bound,
-            "constant_scores": self.constant_scores,
-            "score_binning": self.score_binning,
-            "split": self.split,
-            "res": self.res,
-            "dataset_id": self.dataset_id,
-            "producer": self.producer,
-            "metrics_version": self.metrics_version,
-            "toolkit_version": self.toolkit_version,
-        }
-        if include_curves:
-            out["curve"] = self.curve.to_dict() if self.curve is not None else None
+        out = _as_dict(self, _RESULT_KEYS, include_curves)
+        out["bands"] = {b.name: b.to_dict(include_curves) for b in self.bands}
         return out
+
+
+# The JSON keys of each result, in the order they are written ("bands" holds a dict of
+# band name -> BandResult.to_dict()).
+_BAND_KEYS = (
+    "label",
+    "ap",
+    "iou",
+    "pos_frac",
+    "cells",
+    "positives",
+    "ap_error_bound",
+    "definition",
+)
+_RESULT_KEYS = (
+    "method",
+    "ap",
+    "iou",
+    "threshold",
+    "uhr",
+    "pos_frac",
+    "cells",
+    "positives",
+    "unknown_cells",
+    "frames",
+    "sequences",
+    "bands",
+    "ap_error_bound",
+    "constant_scores",
+    "score_binning",
+    "split",
+    "res",
+    "dataset_id",
+    "producer",
+    "metrics_version",
+    "toolkit_version",
+)
+
+
+def _as_dict(
+    result: BandResult | EvalResult, keys: tuple[str, ...], include_curves: bool
+) -> dict[str, Any]:
+    out: dict[str, Any] = {key: getattr(result, key) for key in keys}
+    if include_curves:
+        out["curve"] = result.curve.to_dict() if result.curve is not None else None
+    return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from ..config import RigConfig
@@ -61,19 +62,12 @@ def select_streams(
                 f"{where}: stream {name!r} not found; streams here: {_describe(streams)}"
             )
 
-    if radar_names:
-        radar = [by_name[n] for n in radar_names]
-    else:
-        radar = [s for s in streams if s.kind in RADAR_KINDS and s.count > 0]
-        if rig.radar.udp_ports:
-            radar = [
-                s for s in radar if _udp_port(s) is None or _udp_port(s) in rig.radar.udp_ports
-            ]
+    ports = rig.radar.udp_ports
+    radar = _candidates(
+        streams, radar_names, RADAR_KINDS, lambda s: not ports or _udp_port(s) in (None, *ports)
+    )
     if not radar:
-        raise SourceError(
-            f"{where}: no radar stream found (SMS datagrams or radar cube messages); "
-            f"streams here: {_describe(streams)}; name one with --radar-topic"
-        )
+        raise _none_found(streams, where, "radar", "SMS datagrams or radar cube messages")
     kinds = {s.kind for s in radar}
     if len(kinds) > 1:
         raise SourceError(
@@ -85,17 +79,33 @@ def select_streams(
             f"{where}: several radar cube streams ({_describe(radar)}); choose one with --radar-topic"
         )
 
-    if lidar_names:
-        lidar = [by_name[n] for n in lidar_names]
-    else:
-        lidar = [s for s in streams if s.kind in LIDAR_KINDS and s.count > 0]
+    lidar = _candidates(streams, lidar_names, LIDAR_KINDS, lambda s: True)
     if not lidar:
-        raise SourceError(
-            f"{where}: no LiDAR stream found (PointCloud2 or VelodyneScan); "
-            f"streams here: {_describe(streams)}; name one with --lidar-topic"
-        )
+        raise _none_found(streams, where, "LiDAR", "PointCloud2 or VelodyneScan")
     if len(lidar) > 1:
         raise SourceError(
             f"{where}: several LiDAR streams ({_describe(lidar)}); choose one with --lidar-topic"
         )
     return StreamSelection(radar=tuple(radar), lidar=lidar[0])
+
+
+def _candidates(
+    streams: list[StreamInfo],
+    names: tuple[str, ...],
+    kinds: tuple[StreamKind, ...],
+    keep: Callable[[StreamInfo], bool],
+) -> list[StreamInfo]:
+    """The streams ``names`` when given (they exist), else those of ``kinds`` with
+    messages that ``keep`` accepts."""
+    if names:
+        by_name = {s.name: s for s in streams}
+        return [by_name[n] for n in names]
+    return [s for s in streams if s.kind in kinds and s.count > 0 and keep(s)]
+
+
+def _none_found(streams: list[StreamInfo], where: str, sensor: str, carried_by: str) -> SourceError:
+    flag = "--radar-topic" if sensor == "radar" else "--lidar-topic"
+    return SourceError(
+        f"{where}: no {sensor} stream found ({carried_by}); "
+        f"streams here: {_describe(streams)}; name one with {flag}"
+    )

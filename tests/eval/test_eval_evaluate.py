@@ -38,6 +38,26 @@ def _write(
     return probs
 
 
+def _written(
+    path: Path,
+    rng: np.random.Generator,
+    grid: GridSpec,
+    splits: dict[str, str],
+    n_frames: int,
+    dtype: str = "float16",
+) -> FakeDataset:
+    """A fake dataset of ``splits`` (sequence id -> split) with predictions at ``path``."""
+    ds = fake_dataset(rng, grid, splits, n_frames=n_frames)
+    _write(path, ds, grid, rng, dtype)
+    return ds
+
+
+def _refused(ds: FakeDataset, store: Path, error: type[Exception], match: str) -> None:
+    """evaluate() of ``store`` on ``ds`` at 2.0 m raises ``error`` matching ``match``."""
+    with pytest.raises(error, match=match):
+        evaluate(ds, store, 2.0)
+
+
 @pytest.mark.parametrize("dtype", ["float16", "float32"])
 def test_evaluate_matches_direct(tmp_path: Path, small_grid: GridSpec, dtype: str) -> None:
     rng = np.random.default_rng(0)
@@ -74,26 +94,27 @@ def test_evaluate_matches_direct(tmp_path: Path, small_grid: GridSpec, dtype: st
 
 def test_mismatched_store(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(1)
-    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
-    _write(tmp_path / "p.zarr", ds, small_grid, rng)
+    store = tmp_path / "p.zarr"
+    ds = _written(store, rng, small_grid, {"v": "val"}, 2)
     with pytest.raises(EvalError, match=r"predictions are for resolution 2.0 m, not 0.5 m"):
-        evaluate(ds, tmp_path / "p.zarr", 0.5)
+        evaluate(ds, store, 0.5)
     other = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
     other.dataset_id = "another-id"
-    with pytest.raises(
-        EvalError, match="made for dataset '0000.*but fake.zarr is dataset 'another-id'"
-    ):
-        evaluate(other, tmp_path / "p.zarr", 2.0)
+    _refused(
+        other, store, EvalError, "made for dataset '0000.*but fake.zarr is dataset 'another-id'"
+    )
     ds.sequence("v").attrs_by_res["2.0"]["grid"] = GridSpec(res_m=2.0, y_min_m=-40).to_dict()
-    with pytest.raises(
+    _refused(
+        ds,
+        store,
         EvalError,
-        match="y_min_m = -38.0, the labels grid -40; predictions were made for another grid",
-    ):
-        evaluate(ds, tmp_path / "p.zarr", 2.0)
+        "y_min_m = -38.0, the labels grid -40; predictions were made for another grid",
+    )
 
 
 def test_missing_labels(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(2)
+    store = tmp_path / "p.zarr"
     ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
     grid4 = GridSpec(res_m=4.0)
     with PredictionWriter(tmp_path / "p4.zarr", ds, grid4, PRODUCER) as w:
@@ -102,73 +123,59 @@ def test_missing_labels(tmp_path: Path, small_grid: GridSpec) -> None:
         LabelError, match=r"no labels at 4.0 m .*`rdbev labels fake.zarr --res 4.0`"
     ):
         evaluate(ds, tmp_path / "p4.zarr", 4.0)
-    ds2 = fake_dataset(rng, small_grid, {"v": "val", "w": "val"}, n_frames=2)
-    _write(tmp_path / "p.zarr", ds2, small_grid, rng)
+    ds2 = _written(store, rng, small_grid, {"v": "val", "w": "val"}, 2)
     del ds2.sequence("w").labels_by_res["2.0"]
-    with pytest.raises(
-        LabelError, match=r"'w' has no labels at 2.0 m; build them with `rdbev labels"
-    ):
-        evaluate(ds2, tmp_path / "p.zarr", 2.0)
+    _refused(ds2, store, LabelError, r"'w' has no labels at 2.0 m; build them with `rdbev labels")
 
 
 def test_label_shape_mismatch(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(3)
-    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
-    _write(tmp_path / "p.zarr", ds, small_grid, rng)
+    store = tmp_path / "p.zarr"
+    ds = _written(store, rng, small_grid, {"v": "val"}, 2)
     ds.sequence("v").labels_by_res["2.0"] = np.zeros((2, 3, 3), np.uint8)
-    with pytest.raises(EvalError, match=r"'v': labels at 2.0 m have shape \(2, 3, 3\)"):
-        evaluate(ds, tmp_path / "p.zarr", 2.0)
+    _refused(ds, store, EvalError, r"'v': labels at 2.0 m have shape \(2, 3, 3\)")
 
 
 def test_missing_sequence_and_frames(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(4)
+    store = tmp_path / "p.zarr"
     ds = fake_dataset(rng, small_grid, {"v": "val", "w": "val"}, n_frames=3)
-    with PredictionWriter(tmp_path / "p.zarr", ds, small_grid, PRODUCER) as w:
+    with PredictionWriter(store, ds, small_grid, PRODUCER) as w:
         w.write_sequence("v", [np.zeros(small_grid.shape, np.float16)] * 3)
-    with pytest.raises(EvalError, match=r"no predictions for sequence 'w' \(frames 0..2\)"):
-        evaluate(ds, tmp_path / "p.zarr", 2.0)
+    _refused(ds, store, EvalError, r"no predictions for sequence 'w' \(frames 0..2\)")
     # A store whose sequence has fewer frames than the dataset (written by another tool).
     ds.sequence("v").n_frames = 5
     ds.sequence("v").labels_by_res["2.0"] = np.zeros((5, *small_grid.shape), np.uint8)
-    with pytest.raises(
-        EvalError, match=r"'v' predictions have shape \(3, 30, 38\).*frames 3..4 are missing"
-    ):
-        evaluate(ds, tmp_path / "p.zarr", 2.0)
+    _refused(
+        ds, store, EvalError, r"'v' predictions have shape \(3, 30, 38\).*frames 3..4 are missing"
+    )
     ds.sequence("v").n_frames = 2
     ds.sequence("v").labels_by_res["2.0"] = np.zeros((2, *small_grid.shape), np.uint8)
-    with pytest.raises(EvalError, match="1 frames too many"):
-        evaluate(ds, tmp_path / "p.zarr", 2.0)
+    _refused(ds, store, EvalError, "1 frames too many")
 
 
 def test_bad_values_in_store(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(5)
-    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=70)
-    _write(tmp_path / "p.zarr", ds, small_grid, rng)
-    arr = zarr.open_array(str(tmp_path / "p.zarr" / "sequences" / "v" / "prob"), mode="r+")
+    store = tmp_path / "p.zarr"
+    ds = _written(store, rng, small_grid, {"v": "val"}, 70)
+    arr = zarr.open_array(str(store / "sequences" / "v" / "prob"), mode="r+")
     arr[66, 7, 9] = np.nan
-    with pytest.raises(
-        EvalError, match=r"sequence 'v' frame 66 cell \(row 7, col 9\): prediction nan"
-    ):
-        evaluate(ds, tmp_path / "p.zarr", 2.0)
+    _refused(ds, store, EvalError, r"sequence 'v' frame 66 cell \(row 7, col 9\): prediction nan")
 
 
 def test_store_dtype_mismatch(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(7)
-    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=2)
-    _write(tmp_path / "p.zarr", ds, small_grid, rng, dtype="float32")
-    root = zarr.open_group(str(tmp_path / "p.zarr"), mode="r+")
+    store = tmp_path / "p.zarr"
+    ds = _written(store, rng, small_grid, {"v": "val"}, 2, dtype="float32")
+    root = zarr.open_group(str(store), mode="r+")
     record = dict(root.attrs["rdbev_predictions"])  # type: ignore[arg-type]
     root.attrs["rdbev_predictions"] = {**record, "dtype": "float16"}
-    with pytest.raises(
-        EvalError, match="'v' predictions are 'float32', the store record says 'float16'"
-    ):
-        evaluate(ds, tmp_path / "p.zarr", 2.0)
+    _refused(ds, store, EvalError, "'v' predictions are 'float32', the store record says 'float16'")
 
 
 def test_bad_arguments(tmp_path: Path, small_grid: GridSpec) -> None:
     rng = np.random.default_rng(6)
-    ds = fake_dataset(rng, small_grid, {"v": "val"}, n_frames=1)
-    _write(tmp_path / "p.zarr", ds, small_grid, rng)
+    ds = _written(tmp_path / "p.zarr", rng, small_grid, {"v": "val"}, 1)
     with pytest.raises(EvalError, match="no sequences in split 'train'"):
         evaluate(ds, tmp_path / "p.zarr", 2.0, split="train")
     with pytest.raises(EvalError, match=r"split 'test' is not one of \('train', 'val', 'all'\)"):

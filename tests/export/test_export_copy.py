@@ -23,22 +23,13 @@ from support.export import (
     read,
     root_record,
 )
+from support.http_servers import Server
 
 import rdbev_data.export as export_mod
 from rdbev_data.export import ExportReport, export_dataset
-from rdbev_data.store import CheckedArray, open_dataset, validate_dataset
+from rdbev_data.store import SEQUENCE_ARRAYS, CheckedArray, open_dataset, validate_dataset
 
-ARRAYS = (
-    "radar/cube",
-    "radar/time_ns",
-    "radar/sensor_time",
-    "radar/frame_counter",
-    "lidar/time_ns",
-    "lidar/points",
-    "lidar/offsets",
-    "extra/missing_fraction",
-    "extra/partial",
-)
+ARRAYS = (*SEQUENCE_ARRAYS, "extra/missing_fraction", "extra/partial")
 
 
 def source_arrays(src: Path, seq_id: str) -> dict[str, zarr.Array]:
@@ -313,18 +304,9 @@ def test_leftovers_of_dead_exports_are_removed(source_dataset: Path, tmp_path: P
 @pytest.mark.timeout(60)
 def test_export_from_a_url(source_dataset: Path, tmp_path: Path) -> None:
     """A remote dataset (plain HTTP, no range requests) exports like a local one."""
-    server = subprocess.Popen(
-        [sys.executable, "-u", "-m", "http.server", "0", "--bind", "127.0.0.1"],
-        cwd=source_dataset.parent,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
+    server = Server("http.server", source_dataset.parent, tmp_path / "www")
     try:
-        assert server.stdout is not None
-        line = server.stdout.readline()  # "Serving HTTP on 127.0.0.1 port N (http://...) ..."
-        port = int(line.split(" port ")[1].split()[0])
-        url = f"http://127.0.0.1:{port}/{source_dataset.name}"
+        url = server.url(source_dataset.name)
         out = tmp_path / "val.zarr"
         report = export_dataset(url, out, split="val")
         assert report.source == url and report.sequences == ["b"]
@@ -336,5 +318,4 @@ def test_export_from_a_url(source_dataset: Path, tmp_path: Path) -> None:
             read(copy, "sequences/b/labels/4.0/state"), reader.labels("4.0")[:]
         )
     finally:
-        server.terminate()
-        server.wait(timeout=10)
+        server.stop()

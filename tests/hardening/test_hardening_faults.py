@@ -21,7 +21,14 @@ import pytest
 import support.hardening as hl
 
 from rdbev_data.errors import DatasetError, RdbevError
-from rdbev_data.store import DatasetCorruptError, _fsops, open_dataset, validate_dataset
+from rdbev_data.store import (
+    SEQUENCE_ARRAYS,
+    DatasetCorruptError,
+    _fsops,
+    open_dataset,
+    read_node_attrs,
+    validate_dataset,
+)
 
 RDBEV = [sys.executable, "-m", "rdbev_cli.main"]
 LOGS = ("a.mcap", "b.mcap", "c.mcap")
@@ -88,15 +95,7 @@ def _arrays(path: Path, labels: bool = False) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for info in ds.sequences():
         seq = ds.sequence(info.id)
-        for rel in (
-            "radar/cube",
-            "radar/time_ns",
-            "radar/sensor_time",
-            "radar/frame_counter",
-            "lidar/time_ns",
-            "lidar/points",
-            "lidar/offsets",
-        ):
+        for rel in SEQUENCE_ARRAYS:
             out[f"{info.id}/{rel}"] = np.asarray(seq.array(rel)[:])
         if labels:
             out[f"{info.id}/labels"] = np.asarray(seq.labels("0.5")[:])
@@ -117,8 +116,6 @@ def _assert_nothing_half_visible(path: Path) -> None:
     folder = path / "sequences"
     if not folder.is_dir():
         return
-    from rdbev_data.store._fsops import read_node_attrs
-
     for entry in folder.iterdir():
         if entry.name.startswith(".") or not entry.is_dir():
             continue
@@ -203,7 +200,7 @@ def test_sigkilled_labels_are_finished_by_a_rerun(reference, tmp_path) -> None:
             killed.append(what)
         assert open_dataset(out).sequences()  # the dataset stays readable throughout
         for group in out.glob("sequences/*/labels/0.5"):  # published with their stats
-            assert "stats" in (_fsops.read_node_attrs(group) or {}), group
+            assert "stats" in (read_node_attrs(group) or {}), group
         proc = _run(["labels", str(out), "--res", "0.5"])
         assert proc.returncode == 0, proc.stderr
         assert hl.invoke(["validate", str(out)], expect=(0,))
@@ -310,7 +307,7 @@ def test_replace_killed_at_each_step_keeps_whole_sequences_and_a_rerun_finishes(
     ds = open_dataset(out)
     assert sorted(info.id for info in ds.sequences()) == sorted(old)
     for seq_id in old:  # every sequence is there, whole: the old one or its replacement
-        assert _fsops.read_node_attrs(out / "sequences" / seq_id)["source"] in (
+        assert read_node_attrs(out / "sequences" / seq_id)["source"] in (
             old[seq_id],
             new[seq_id],
         )
