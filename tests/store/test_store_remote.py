@@ -19,19 +19,21 @@ from rdbev_data.eval import open_predictions, run_baseline
 from rdbev_data.store import DatasetCorruptError, dataset_summary, open_dataset, validate_dataset
 
 
-@pytest.fixture(params=KINDS)
+@pytest.fixture(scope="module", params=KINDS)
 def served(
-    request: pytest.FixtureRequest, good_dataset: Path, tmp_path: Path
+    request: pytest.FixtureRequest, good_dataset: Path, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[tuple[Server, Path]]:
     """(server, served folder) with good.zarr, a corrupt copy bad.zarr and the
-    range-energy predictions preds.zarr for good.zarr in it."""
-    folder = tmp_path / "www"
+    range-energy predictions preds.zarr for good.zarr in it; shared by the tests of one
+    server kind, which leave those as they are (new files get names of their own)."""
+    work = tmp_path_factory.mktemp("served")
+    folder = work / "www"
     folder.mkdir()
     shutil.copytree(good_dataset, folder / "good.zarr")
     run_baseline(folder / "good.zarr", 5.0, "range-energy", folder / "preds.zarr", split="all")
     shutil.copytree(good_dataset, folder / "bad.zarr")
     flip_byte_in_chunk(folder / "bad.zarr/sequences/drive-0000/radar/cube/c/0/0/0/0/0/0", 5, 16)
-    server = Server(request.param, folder, tmp_path / "server")
+    server = Server(request.param, folder, work / "server")
     try:
         yield server, folder
     finally:
@@ -46,9 +48,10 @@ def without_location(summary: dict) -> dict:
 def test_remote_read_equals_local(served: tuple[Server, Path]) -> None:
     server, folder = served
     url = server.url("good.zarr")
+    before = server.requests()
     ds = open_dataset(url)
     ds.index()
-    assert server.requests() == 3  # range probe, zarr.json (consolidated), index.parquet
+    assert server.requests() - before == 3  # range probe, zarr.json (consolidated), index
     local = open_dataset(folder / "good.zarr")
     assert without_location(dataset_summary(ds)) == without_location(dataset_summary(local))
     assert ds.index().equals(local.index())
@@ -148,31 +151,43 @@ def test_remote_predictions_corrupt_or_not_consolidated(served: tuple[Server, Pa
         open_predictions(server.url("nothing.zarr"))
 
 
+def _train(location: str, run: Path) -> dict:
+    """History and weights of `rdbev train LOCATION`, on one torch thread as in
+    tests/model (busy-waiting OpenMP threads crawl on a shared 2-core machine)."""
+    torch = pytest.importorskip("torch")
+    args = ["train", location, "--res", "5", "--preset", "tiny", "--epochs", "1"]
+    args += ["--device", "cpu", "--no-progress", "--lr", "3e-3", "-o", str(run)]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        result = CliRunner().invoke(cli, args)
+    finally:
+        torch.set_num_threads(threads)
+    assert result.exit_code == 0, result.output
+    history = json.loads((run / "history.json").read_text())
+    history["weights"] = torch.load(run / "checkpoint.pt", weights_only=True)["model_state"]
+    return history
+
+
+@pytest.fixture(scope="module")
+def local_training(good_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """`rdbev train` on good.zarr read from disk: the run each server's must equal."""
+    return _train(str(good_dataset), tmp_path_factory.mktemp("local-train") / "run")
+
+
 @pytest.mark.timeout(300)
-def test_remote_train_equals_local(served: tuple[Server, Path], tmp_path: Path) -> None:
+def test_remote_train_equals_local(
+    served: tuple[Server, Path], local_training: dict, tmp_path: Path
+) -> None:
     """`rdbev train URL` reads the torch Dataset over HTTP: the same run as from disk."""
     torch = pytest.importorskip("torch")
     server, folder = served
-    ds = open_dataset(folder / "good.zarr")
-    assert ds.splits().get("train")
-    histories = []
-    for name, location in (
-        ("local", str(folder / "good.zarr")),
-        ("remote", server.url("good.zarr")),
-    ):
-        run = tmp_path / name
-        before = server.requests()
-        args = ["train", location, "--res", "5", "--preset", "tiny", "--epochs", "1"]
-        args += ["--device", "cpu", "--no-progress", "--lr", "3e-3", "-o", str(run)]
-        result = CliRunner().invoke(cli, args)
-        assert result.exit_code == 0, result.output
-        histories.append(json.loads((run / "history.json").read_text()))
-        weights = torch.load(run / "checkpoint.pt", weights_only=True)["model_state"]
-        histories[-1]["weights"] = weights
-        histories[-1]["requests"] = server.requests() - before
-    local, remote = histories
+    assert open_dataset(folder / "good.zarr").splits().get("train")
+    before = server.requests()
+    remote = _train(server.url("good.zarr"), tmp_path / "remote")
+    local = local_training
     assert remote["dataset"] == server.url("good.zarr")
-    assert local["requests"] == 0 and remote["requests"] > 0
+    assert server.requests() > before
     assert local["dataset_id"] == remote["dataset_id"]
     assert [e["train_loss"] for e in local["epochs"]] == [e["train_loss"] for e in remote["epochs"]]
     for key, value in local["weights"].items():
