@@ -56,10 +56,8 @@ def _ingest_args(inputs: Path, out: Path, *more: str) -> list[str]:
     ]
 
 
-def _run(args: list[str]) -> None:
-    """``rdbev ARGS`` to the end, in this process (only the runs that are killed need a
-    child of their own: a child pays the imports and numba compilation again)."""
-    hl.invoke(args, expect=(0,))
+def _run(args: list[str], timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([*RDBEV, *args], capture_output=True, text=True, timeout=timeout)
 
 
 def _run_killed(
@@ -127,10 +125,11 @@ def _assert_nothing_half_visible(path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def reference(inputs, tmp_path_factory) -> tuple[Path, float]:
-    """An uninterrupted ingest and its wall time."""
+    """An uninterrupted ingest (in a child, like the killed ones) and its wall time."""
     out = tmp_path_factory.mktemp("fault-ref") / "ref.zarr"
     start = time.perf_counter()
-    _run(_ingest_args(inputs, out))
+    proc = _run(_ingest_args(inputs, out))
+    assert proc.returncode == 0, proc.stderr
     return out, time.perf_counter() - start
 
 
@@ -162,7 +161,8 @@ def test_sigkilled_ingest_is_finished_by_a_rerun(inputs, reference, tmp_path) ->
         if trial == 1:  # the rerun is killed too, half-way through a sequence again
             _run_killed(_ingest_args(inputs, out), _ingest_moments(out)[1][1], 0.01)
             _assert_nothing_half_visible(out)
-        _run(_ingest_args(inputs, out))
+        proc = _run(_ingest_args(inputs, out))
+        assert proc.returncode == 0, proc.stderr
         assert hl.invoke(["validate", str(out)], expect=(0,))
         _assert_same(_arrays(out), want)
     assert len(killed) >= 3, f"only {killed} were interrupted; the others finished first"
@@ -184,7 +184,8 @@ def test_sigkilled_labels_are_finished_by_a_rerun(reference, tmp_path) -> None:
     ref, _ = reference
     labelled = tmp_path / "labelled.zarr"
     shutil.copytree(ref, labelled)
-    _run(["labels", str(labelled), "--res", "0.5"])
+    proc = _run(["labels", str(labelled), "--res", "0.5"])
+    assert proc.returncode == 0, proc.stderr
     want = _arrays(labelled, labels=True)
     rng = np.random.default_rng(8)
     killed = []
@@ -200,7 +201,8 @@ def test_sigkilled_labels_are_finished_by_a_rerun(reference, tmp_path) -> None:
         assert open_dataset(out).sequences()  # the dataset stays readable throughout
         for group in out.glob("sequences/*/labels/0.5"):  # published with their stats
             assert "stats" in (read_node_attrs(group) or {}), group
-        _run(["labels", str(out), "--res", "0.5"])
+        proc = _run(["labels", str(out), "--res", "0.5"])
+        assert proc.returncode == 0, proc.stderr
         assert hl.invoke(["validate", str(out)], expect=(0,))
         _assert_same(_arrays(out, labels=True), want)
     assert len(killed) >= 2, f"only {killed} were interrupted; the others finished first"
@@ -258,7 +260,7 @@ _COMMIT_STEPS = [
 def replace_base(inputs, tmp_path_factory) -> Path:
     """A dataset of the first two logs, to replace them in."""
     out = tmp_path_factory.mktemp("replace-base") / "base.zarr"
-    _run(
+    proc = _run(
         [
             "ingest",
             *(str(inputs / n) for n in LOGS[:2]),
@@ -268,6 +270,7 @@ def replace_base(inputs, tmp_path_factory) -> Path:
             str(inputs / "rig.toml"),
         ]
     )
+    assert proc.returncode == 0, proc.stderr
     return out
 
 
@@ -317,7 +320,8 @@ def test_replace_killed_at_each_step_keeps_whole_sequences_and_a_rerun_finishes(
         assert problems and all(
             "source" in p or "consolidated metadata is stale" in p for p in problems
         ), (moment, problems)
-    _run(args)
+    proc = _run(args)
+    assert proc.returncode == 0, proc.stderr
     assert hl.invoke(["validate", str(out)], expect=(0,))
     assert {info.id: info.source for info in open_dataset(out).sequences()} == new
     _assert_same({k: v for k, v in _arrays(out).items() if not k.startswith("index/")}, frames)
@@ -502,12 +506,12 @@ def test_reader_sees_old_or_new_complete_state_while_ingest_writes(
     rig = str(inputs / "rig.toml")
     if mode == "replace":
         first = ["ingest", str(inputs / LOGS[0]), "-o", str(ds_path), "--rig", rig]
-        _run(first)
+        assert _run(first).returncode == 0
         copies = _copies(inputs, tmp_path / "copy", LOGS[:1])
         args = ["ingest", *copies, "-o", str(ds_path), "--rig", rig, "--append", "--replace"]
     elif mode == "append":
         first = ["ingest", str(inputs / LOGS[0]), "-o", str(ds_path), "--rig", rig]
-        _run(first)
+        assert _run(first).returncode == 0
         args = [
             "ingest",
             *(str(inputs / n) for n in LOGS[1:]),
