@@ -129,7 +129,7 @@ def main() -> None:
         ]
         frames = RdBevFrames(ds_path, "train", 0.5)
         for workers in (0, 1, 2):
-            loader = batch_loader(frames, 4, workers=workers)
+            loader = batch_loader(frames, 4, loader_workers=workers)
             t0 = time.perf_counter()
             for _ in loader:
                 pass

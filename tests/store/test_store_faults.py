@@ -229,7 +229,7 @@ def test_predict_and_loader_at_20_percent_faults_equal_local(
     same_probs(out, local_predictions)
 
     frames = RdBevFrames(url, "val", 5.0, storage_options=remote.options(FLAKY))
-    batches = list(batch_loader(frames, 2, workers=2))  # each worker has its own session
+    batches = list(batch_loader(frames, 2, loader_workers=2))  # each worker has its own session
     want = list(batch_loader(RdBevFrames(local, "val", 5.0), 2))
     assert len(batches) == len(want) == 3
     for got, expected in zip(batches, want, strict=True):
@@ -342,7 +342,7 @@ def test_a_worker_that_cannot_read_raises_one_line(remote: Remote, faults: Fault
     frames = RdBevFrames(remote.url("good.zarr"), "val", 5.0, storage_options=remote.options(DOWN))
     faults.rate = 1.0  # the workers open the dataset again, and fail
     with pytest.raises(RemoteReadError) as caught:
-        list(batch_loader(frames, 2, workers=2))
+        list(batch_loader(frames, 2, loader_workers=2))
     message = str(caught.value)
     assert "\n" not in message and "Traceback" not in message, message
     assert message.startswith(f"cannot read the root metadata at {remote.url('good.zarr')}/")
