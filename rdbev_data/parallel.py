@@ -32,11 +32,20 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 from .errors import ConfigError, WorkerError
 
-__all__ = ["DaskExecutor", "Executor", "ProcessExecutor", "SerialExecutor", "make_executor"]
+__all__ = [
+    "DaskExecutor",
+    "Executor",
+    "ProcessExecutor",
+    "SerialExecutor",
+    "make_executor",
+    "map_sequences",
+]
+
+R = TypeVar("R")
 
 _TCP_SCHEMES = ("tcp", "tls", "ws", "wss")
 
@@ -227,3 +236,33 @@ def make_executor(
     if workers == 1:
         return SerialExecutor()
     return ProcessExecutor(workers)
+
+
+def map_sequences(
+    fn: Callable[..., R],
+    tasks: Sequence[tuple[Any, ...]],
+    workers: int,
+    scheduler: str | None,
+    progress: Callable[[str, int, int], None] | None,
+    frames: Callable[[R], int],
+) -> list[R]:
+    """``fn(*task)`` for each task, in order, on :func:`make_executor` ``(min(workers,
+    len(tasks)), scheduler)``; a task's second element is its sequence id.
+
+    Serially each call reports its own frames (``fn(*task, progress=progress)``); on
+    processes or Dask a task's frames are reported when its result arrives
+    (``progress(seq_id, frames(result), frames(result))``)."""
+    if not tasks:
+        return []
+    executor = make_executor(min(workers, len(tasks)), scheduler)
+    try:
+        if executor.name == "serial":
+            return [fn(*task, progress=progress) for task in tasks]
+        results: list[R] = []
+        for task, result in zip(tasks, executor.map(fn, tasks), strict=True):
+            results.append(result)
+            if progress is not None:
+                progress(task[1], frames(result), frames(result))
+        return results
+    finally:
+        executor.close()

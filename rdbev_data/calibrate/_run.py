@@ -249,7 +249,7 @@ def calibrate(
     sequences have no labels at that resolution and :class:`ConfigError` on bad
     options; data that cannot support an estimate gives "insufficient data"."""
     from ..config import format_res
-    from ..parallel import make_executor
+    from ..parallel import map_sequences
     from ..store import open_dataset
 
     started = time.perf_counter()
@@ -279,18 +279,9 @@ def calibrate(
     if "://" not in local:
         local = os.path.abspath(local)
     tasks = [(local, i.id, key, rig.radar, offset_range_m, storage_options) for i in infos]
-    executor = make_executor(min(workers, len(tasks)), scheduler)
-    try:
-        if executor.name == "serial":
-            evidence = [sequence_evidence(*task, progress=progress) for task in tasks]
-        else:
-            evidence = []
-            for task, item in zip(tasks, executor.map(sequence_evidence, tasks), strict=True):
-                evidence.append(item)
-                if progress is not None:
-                    progress(task[1], item.frames, item.frames)
-    finally:
-        executor.close()
+    evidence = map_sequences(
+        sequence_evidence, tasks, workers, scheduler, progress, lambda e: e.frames
+    )
 
     grid = RadarMaps(rig.radar, single_tx_chirp(rig.radar))
     pooled_timing = fit_time_offset([_series(e) for e in evidence])

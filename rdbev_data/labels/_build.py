@@ -213,7 +213,7 @@ def build_labels(
     :class:`LabelError` when it has no frames or holds labels at this resolution built
     with another configuration (unless ``overwrite``).
     """
-    from ..parallel import make_executor
+    from ..parallel import map_sequences
     from ..store import consolidate, open_dataset
 
     started = time.perf_counter()
@@ -264,20 +264,10 @@ def build_labels(
                 progress(info.id, info.n_frames, info.n_frames)
         else:
             todo.append(info.id)
-    results: list[SequenceLabelStats] = []
-    if todo:
-        executor = make_executor(min(workers, len(todo)), scheduler)
-        try:
-            tasks = [(local, seq_id, grid, config, radar, overwrite) for seq_id in todo]
-            if executor.name == "serial":
-                results = [_label_sequence(*task, progress=progress) for task in tasks]
-            else:
-                for task, stats in zip(tasks, executor.map(_label_sequence, tasks), strict=True):
-                    results.append(stats)
-                    if progress is not None:
-                        progress(task[1], stats.n_frames, stats.n_frames)
-        finally:
-            executor.close()
+    tasks = [(local, seq_id, grid, config, radar, overwrite) for seq_id in todo]
+    results = map_sequences(
+        _label_sequence, tasks, workers, scheduler, progress, lambda s: s.n_frames
+    )
     if todo or restated:
         consolidate(local)
     by_id = {s.seq_id: s for s in done + results}
