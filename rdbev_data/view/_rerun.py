@@ -31,6 +31,7 @@ out the 3D view, the RD and range-azimuth tensors, the offset plot and the log.
 
 from __future__ import annotations
 
+import datetime
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -44,6 +45,13 @@ from ._scene import ViewScene
 __all__ = ["APPLICATION_ID", "RerunSink", "grid_map_image"]
 
 APPLICATION_ID = "rdbev-view"
+# Rows are batched into chunks by size only.  The file's footer lists every chunk, and
+# the SDK keeps that manifest (about 2.7 KB a chunk) in memory until the file closes;
+# with Rerun's default 200 ms flush tick the chunk count, and so the memory, grew with
+# the wall time of the run (seven chunks a tick).  By size, it grows with the file:
+# about 2.4 KB per MB written.
+_FLUSH_BYTES = 8 * 2**20
+_FLUSH_TICK = datetime.timedelta(days=1)
 _RD_RANGE_DB = (-60.0, 0.0)
 _LAYER_STEP_M = 0.02  # predictions and power drawn this far above the labels, in turn
 
@@ -74,7 +82,11 @@ class RerunSink:
         self.scene = scene
         self.counts: Counter[str] = Counter()
         self._rec = rr.RecordingStream(
-            APPLICATION_ID, recording_id=f"{scene.dataset_id}:{scene.sequence_id}"
+            APPLICATION_ID,
+            recording_id=f"{scene.dataset_id}:{scene.sequence_id}",
+            batcher_config=rr.ChunkBatcherConfig(
+                flush_tick=_FLUSH_TICK, flush_num_bytes=_FLUSH_BYTES
+            ),
         )
         self._rec.set_log_time_enabled(False)
         self._rec.save(path, default_blueprint=self._blueprint())
