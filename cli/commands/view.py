@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import click
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from rdbev_data.store import parse_storage_options
 from rdbev_data.view import POINT_COLOURS, ViewReport, spawn_viewer, viewer_command, write_view
@@ -18,8 +14,8 @@ from .._common import (
     output_option,
     reports_errors,
     res_option,
+    sequence_progress,
     storage_options_option,
-    text_wanted,
 )
 
 
@@ -80,23 +76,7 @@ def command(
     if spawn:
         viewer_command(output)
     options = parse_storage_options(storage_options) or None
-    console = Console(stderr=True)
-    with Progress(
-        TextColumn(f"view {sequence_id}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-        disable=not text_wanted(json_path) or not console.is_terminal,
-    ) as bar:
-        task: list[Any] = []
-
-        def progress(done: int, total: int) -> None:
-            if not task:
-                task.append(bar.add_task("frames", total=total))
-            bar.update(task[0], completed=done)
-
+    with sequence_progress("view", json_path) as progress:
         report = write_view(
             dataset,
             sequence_id,
@@ -108,7 +88,7 @@ def command(
             point_colours=point_colours,
             beamform=not no_beamform,
             storage_options=options,
-            progress=progress,
+            progress=lambda done, total: progress(sequence_id, done, total),
         )
     echo_report(json_path, report.to_dict(), _text(report))
     if spawn:
