@@ -2,18 +2,22 @@
 
 Writes one small-rig dataset (2 chirps x 2 rx x 32 range x 16 Doppler cubes, 2,000
 LiDAR points a scan, labels at 2.0 m) with one sequence of ``--frames`` frames (default
-10,000), then, each in a fresh process, writes its first 1,000 frames and all of them as
-``.rrd`` and as ``.mcap`` and prints each run's peak RSS, seconds and frames/s.  The
-baseline is the 1,000-frame run: streaming means the long run's peak RSS stays at the
-short one's (ratio near 1) while the file grows tenfold.
+10,000), then, each in a fresh process, writes all of them as ``.rrd`` and as ``.mcap``
+and prints the RSS after ``--warmup`` frames (default 1,000) and after the last frame,
+their ratio, the peak RSS, the CPU time (user + system, all threads) and frames per CPU
+second.  Streaming means the RSS at the end stays at the warmed-up one (ratio near 1)
+while the file grows with the frames.  The load average is printed with the results:
+on a shared machine compare CPU times, not wall times.
 
-Run: ``python benchmarks/bench_view.py [--frames 10000] [--points 2000] [--keep DIR]``.
+Run: ``python benchmarks/bench_view.py [--frames 10000] [--warmup 1000] [--points 2000]
+[--keep DIR]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -30,14 +34,22 @@ RIG = RigConfig(radar=RadarConfig(n_rx=2, n_range=32, n_doppler=16, rx_positions
 SOURCE = {"path": "bench.mcap", "format": "mcap", "size_bytes": 1, "sha256": "0" * 64}
 
 _CHILD = """
-import json, resource, sys, time
+import json, os, resource, sys
 from rdbev_data.view import write_view
-t0 = time.perf_counter()
-report = write_view(sys.argv[1], "seq", sys.argv[2], frames=sys.argv[3], res=2.0)
-seconds = time.perf_counter() - t0
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-print(json.dumps({"frames": report.frames, "seconds": seconds, "peak_rss_mb": peak,
-                  "size_mb": report.size_bytes / 1e6}))
+warmup = int(sys.argv[4])
+rss_mb = {}
+def rss():
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+def progress(done, total):
+    if done in (warmup, total):
+        rss_mb[done] = rss()
+report = write_view(sys.argv[1], "seq", sys.argv[2], frames=sys.argv[3], res=2.0,
+                    progress=progress)
+usage = resource.getrusage(resource.RUSAGE_SELF)
+print(json.dumps({"frames": report.frames, "cpu_s": usage.ru_utime + usage.ru_stime,
+                  "rss_warm_mb": rss_mb[warmup], "rss_end_mb": rss_mb[report.frames],
+                  "peak_rss_mb": usage.ru_maxrss / 1024.0, "size_mb": report.size_bytes / 1e6}))
 """
 
 
@@ -45,7 +57,7 @@ def write_dataset(path: Path, n_frames: int, n_points: int) -> None:
     rng = np.random.default_rng(0)
     writer = DatasetWriter(path, rig=RIG, sync=SyncConfig(), split=SplitConfig(), sources=[SOURCE])
     period = 55_555_555
-    with writer.sequence_writer("seq", SOURCE["path"]) as seq:
+    with writer.sequence_writer("seq", str(SOURCE["path"])) as seq:
         for i in range(n_frames):
             cube = rng.integers(-500, 500, size=RIG.radar.cube_shape, dtype=np.int16)
             points = np.column_stack(
@@ -66,9 +78,9 @@ def write_dataset(path: Path, n_frames: int, n_points: int) -> None:
     consolidate(path)
 
 
-def run(dataset: Path, out: Path, frames: str) -> dict[str, float]:
+def run(dataset: Path, out: Path, frames: int, warmup: int) -> dict[str, float]:
     result = subprocess.run(
-        [sys.executable, "-c", _CHILD, str(dataset), str(out), frames],
+        [sys.executable, "-c", _CHILD, str(dataset), str(out), f"0:{frames}", str(warmup)],
         capture_output=True,
         text=True,
         check=True,
@@ -80,9 +92,12 @@ def run(dataset: Path, out: Path, frames: str) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--frames", type=int, default=10_000)
+    parser.add_argument("--warmup", type=int, default=1_000)
     parser.add_argument("--points", type=int, default=2_000)
     parser.add_argument("--keep", type=Path, help="Write the dataset here and keep it.")
     args = parser.parse_args()
+    if not 0 < args.warmup < args.frames:
+        parser.error("--warmup must be between 0 and --frames")
     folder = args.keep or Path(tempfile.mkdtemp(prefix="bench-view-"))
     folder.mkdir(parents=True, exist_ok=True)
     dataset = folder / "long.zarr"
@@ -90,20 +105,14 @@ def main() -> None:
         t0 = time.perf_counter()
         write_dataset(dataset, args.frames, args.points)
         print(f"dataset: {args.frames} frames written in {time.perf_counter() - t0:.1f} s")
-    short = min(1_000, args.frames)
     for suffix in (".rrd", ".mcap"):
-        base = run(dataset, folder / f"short{suffix}", f"0:{short}")
-        full = run(dataset, folder / f"long{suffix}", f"0:{args.frames}")
-        for name, r in (("short", base), ("long", full)):
-            print(
-                f"{suffix:5s} {name:5s} {int(r['frames']):6d} frames: peak RSS "
-                f"{r['peak_rss_mb']:7.1f} MB, {r['seconds']:7.1f} s "
-                f"({r['frames'] / r['seconds']:6.1f} frames/s), file {r['size_mb']:8.1f} MB"
-            )
+        r = run(dataset, folder / f"long{suffix}", args.frames, args.warmup)
         print(
-            f"{suffix:5s} long / short: frames x{full['frames'] / base['frames']:.1f}, "
-            f"peak RSS x{full['peak_rss_mb'] / base['peak_rss_mb']:.2f}, "
-            f"file x{full['size_mb'] / base['size_mb']:.1f}"
+            f"{suffix:5s} {int(r['frames'])} frames: RSS {r['rss_warm_mb']:.1f} MiB after "
+            f"{args.warmup}, {r['rss_end_mb']:.1f} MiB at the end "
+            f"(x{r['rss_end_mb'] / r['rss_warm_mb']:.3f}), peak {r['peak_rss_mb']:.1f} MiB; "
+            f"CPU {r['cpu_s']:.1f} s ({r['frames'] / r['cpu_s']:.0f} frames/CPU s); "
+            f"file {r['size_mb']:.1f} MB; load average {os.getloadavg()[0]:.1f}"
         )
 
 

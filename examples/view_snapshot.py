@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +28,8 @@ def read_frame(path: Path, frame: int | None) -> tuple[int, dict[str, dict[str, 
     components at that frame, or its static ones."""
     from rerun.chunk import RrdReader
 
+    # rdbev view writes no footer (rdbev_data.view._rerun); the reader scans the file
+    warnings.filterwarnings("ignore", "RRD file has no footer")
     frames = sorted(
         {
             f
@@ -45,7 +48,7 @@ def read_frame(path: Path, frame: int | None) -> tuple[int, dict[str, dict[str, 
     for chunk in RrdReader(path).stream():
         batch = chunk.to_record_batch()
         if chunk.is_static:
-            rows = range(batch.num_rows)
+            rows = list(range(batch.num_rows))
         else:
             rows = np.flatnonzero(batch.column("frame").to_numpy() == chosen).tolist()
         names = [

@@ -32,6 +32,7 @@ out the 3D view, the RD and range-azimuth tensors, the offset plot and the log.
 from __future__ import annotations
 
 import datetime
+import os
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -45,18 +46,22 @@ from ._scene import ViewScene
 __all__ = ["APPLICATION_ID", "RerunSink", "grid_map_image"]
 
 APPLICATION_ID = "rdbev-view"
-# Rows are batched into chunks by size only.  The file's footer lists every chunk, and
-# the SDK keeps that manifest (about 2.7 KB a chunk) in memory until the file closes;
-# with Rerun's default 200 ms flush tick the chunk count, and so the memory, grew with
-# the wall time of the run (seven chunks a tick).  By size, it grows with the file:
-# about 2.4 KB per MB written.
-_FLUSH_BYTES = 8 * 2**20
+# Memory that grew with the recording (``benchmarks/bench_view.py``): with a footer the
+# SDK keeps every chunk's manifest (about 2.7 KB a chunk) until the file closes, and
+# Rerun's default 200 ms flush tick made a chunk per entity per tick, so the memory grew
+# with the wall time of the run; larger chunks (MBs) grew the SDK's heap instead.  So no
+# footer (the viewer reads the file whole, as it reads any .rrd) and small chunks, cut by
+# size only, so the file's layout does not depend on the machine's speed.
+_FLUSH_BYTES = 256 * 2**10
 _FLUSH_TICK = datetime.timedelta(days=1)
 _RD_RANGE_DB = (-60.0, 0.0)
 _LAYER_STEP_M = 0.02  # predictions and power drawn this far above the labels, in turn
 
 
 def _rerun() -> Any:
+    # The file sink warns on every file without a footer (read at import, from
+    # RUST_LOG): the footer is left out on purpose (_FLUSH_BYTES), so that warning only.
+    os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
     try:
         import rerun as rr
     except ImportError:
@@ -89,7 +94,7 @@ class RerunSink:
             ),
         )
         self._rec.set_log_time_enabled(False)
-        self._rec.save(path, default_blueprint=self._blueprint())
+        self._rec.save(path, default_blueprint=self._blueprint(), write_footer=False)
         self._rec.send_property(
             "rdbev",
             rr.AnyValues(

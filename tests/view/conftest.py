@@ -12,6 +12,7 @@ from support.datasets import Frame, write_dataset
 from rdbev_data.config import GridSpec, RadarConfig, RigConfig
 from rdbev_data.eval import PredictionWriter
 from rdbev_data.store import open_dataset
+from rdbev_data.view import ViewReport, write_view
 
 GRID = GridSpec(res_m=2.0)
 RIG = RigConfig(
@@ -90,3 +91,16 @@ def view_preds(view_dataset: Path) -> tuple[Path, Path]:
         _write_preds(view_dataset, folder / "energy.zarr", "range-energy", 1),
         _write_preds(view_dataset, folder / "model.zarr", "my-model", 2),
     )
+
+
+def write_recording(
+    dataset: Path,
+    preds: tuple[Path, Path],
+    tmp_path_factory: pytest.TempPathFactory,
+    suffix: str,
+    frames: str,
+) -> tuple[Path, ViewReport]:
+    """Frames ``frames`` of ``seq-a`` with both predictions stores, written to a
+    ``suffix`` recording in a fresh folder; the file and the report."""
+    out = tmp_path_factory.mktemp(suffix.lstrip(".")) / f"seq-a{suffix}"
+    return out, write_view(dataset, "seq-a", out, frames=frames, res=2.0, preds=preds)

@@ -12,9 +12,9 @@ from support.recordings import grid_field, read_mcap
 from rdbev_data import beamform as bf
 from rdbev_data.eval import open_predictions
 from rdbev_data.store import open_dataset
-from rdbev_data.view import OUTSIDE_GRID, rd_magnitude_db, write_view
+from rdbev_data.view import OUTSIDE_GRID, rd_magnitude_db
 
-from .conftest import GRID, RIG
+from .conftest import GRID, RIG, write_recording
 
 pytest.importorskip("foxglove")
 pytest.importorskip("mcap_protobuf")
@@ -48,9 +48,7 @@ RADAR_TIMED = {
 def recording(
     view_dataset: Path, view_preds: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory
 ) -> tuple[Path, object]:
-    out = tmp_path_factory.mktemp("mcap") / "seq-a.mcap"
-    report = write_view(view_dataset, "seq-a", out, frames="1:5", res=2.0, preds=view_preds)
-    return out, report
+    return write_recording(view_dataset, view_preds, tmp_path_factory, ".mcap", "1:5")
 
 
 def test_topics_schemas_counts_and_times(

@@ -14,9 +14,11 @@ from rdbev_data.store import open_dataset
 from rdbev_data.view import rd_magnitude_db, write_view
 from rdbev_data.viz import STATE_COLOURS
 
-from .conftest import GRID, RIG
+from .conftest import GRID, RIG, write_recording
 
 pytest.importorskip("rerun")
+# the recordings have no footer on purpose (rdbev_data.view._rerun)
+pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")
 
 PER_FRAME = {
     "/world/lidar/points": "lidar",
@@ -36,9 +38,7 @@ STATIC = {"/world", "/world/lidar", "/world/lidar/radar", "/world/lidar/hfov"}
 def recording(
     view_dataset: Path, view_preds: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory
 ) -> tuple[Path, object]:
-    out = tmp_path_factory.mktemp("rrd") / "seq-a.rrd"
-    report = write_view(view_dataset, "seq-a", out, frames="2:6", res=2.0, preds=view_preds)
-    return out, report
+    return write_recording(view_dataset, view_preds, tmp_path_factory, ".rrd", "2:6")
 
 
 def _cell_of_pixel(r: int, c: int, n_rows: int) -> tuple[int, int]:

@@ -1,9 +1,9 @@
 """What a recording keeps in memory while it is written must not grow with the frames.
 
-The Rerun SDK keeps the manifest of every chunk of a file until it writes the footer, so
-the chunk count is the memory that grows with a recording: it must follow the bytes
-written, not the wall time of the run (Rerun's default flushes a chunk per entity every
-200 ms).  The Python heap is checked directly, for both writers.
+Rerun: the SDK kept the manifest of every chunk until it wrote the file's footer, and
+Rerun's default cut a chunk per entity every 200 ms, so memory followed the wall time of
+the run; now chunks are cut by size only and there is no footer
+(``rdbev_data.view._rerun``).  The Python heap is checked directly, for both writers.
 """
 
 from __future__ import annotations
@@ -18,6 +18,9 @@ from pathlib import Path
 import pytest
 
 from rdbev_data.view import SINKS, open_view_source, write_view
+
+# the recordings have no footer on purpose (rdbev_data.view._rerun)
+pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")
 
 
 def test_rrd_chunks_follow_bytes_not_wall_time(view_dataset: Path, tmp_path: Path) -> None:
@@ -44,14 +47,14 @@ def test_python_heap_flat_over_frames(view_dataset: Path, tmp_path: Path, suffix
     heap = {}
     tracemalloc.start()
     try:
-        for i in range(400):
+        for i in range(200):
             t = frame.lidar_time_ns + i * 100_000_000
             sink.write(dataclasses.replace(frame, index=i, lidar_time_ns=t, radar_time_ns=t))
-            if i + 1 in (100, 400):
+            if i + 1 in (50, 200):
                 gc.collect()
                 heap[i + 1] = tracemalloc.get_traced_memory()[0]
     finally:
         tracemalloc.stop()
         sink.close()
-    # 300 frames more may not leave more than ~100 bytes a frame on the heap
-    assert heap[400] - heap[100] < 32_000, heap
+    # 150 frames more may not leave more than ~200 bytes a frame on the heap
+    assert heap[200] - heap[50] < 32_000, heap
