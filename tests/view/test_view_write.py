@@ -308,6 +308,7 @@ def test_the_rest_of_the_toolkit_imports_neither_viewer_library() -> None:
     assert out.stdout.strip() == "[]"
 
 
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # none, on purpose
 def test_rrd_and_mcap_carry_the_same_frames(view_dataset: Path, tmp_path: Path) -> None:
     write_view(view_dataset, "seq-a", tmp_path / "a.rrd", frames="0:3", res=2.0)
     write_view(view_dataset, "seq-a", tmp_path / "a.mcap", frames="0:3", res=2.0)
