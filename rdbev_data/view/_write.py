@@ -9,6 +9,7 @@ any earlier file at that path as it was.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import importlib.util
 import os
 import subprocess
@@ -65,22 +66,12 @@ class ViewReport:
     notes: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
+        """The report as JSON values; ``sequence_id`` is spelt ``sequence``."""
         return {
-            "path": self.path,
-            "format": self.format,
-            "dataset": self.dataset,
-            "sequence": self.sequence_id,
-            "split": self.split,
-            "frames": self.frames,
-            "first_frame": self.first_frame,
-            "last_frame": self.last_frame,
-            "labels": self.labels,
-            "predictions": list(self.predictions),
-            "range_azimuth": self.range_azimuth,
-            "point_colours": self.point_colours,
-            "messages": dict(self.messages),
-            "size_bytes": self.size_bytes,
-            "notes": list(self.notes),
+            "sequence" if name == "sequence_id" else name: (
+                list(value) if isinstance(value, tuple) else value
+            )
+            for name, value in dataclasses.asdict(self).items()
         }
 
 
