@@ -1,6 +1,6 @@
 """Render one frame of an ``rdbev view`` recording (.rrd) to a PNG, from the recording alone.
 
-    rdbev view demo_out/dataset.zarr --sequence SEQ --preds demo_out/preds_model.zarr -o seq.rrd
+    rdbev view demo_out/dataset.zarr --sequence SEQ --preds demo_out/preds/model-tiny.zarr -o seq.rrd
     python examples/view_snapshot.py seq.rrd --frame 40 -o docs/view_rerun.png
 
 Reads the file back with Rerun's own reader (``rerun.chunk.RrdReader``) and draws, with
