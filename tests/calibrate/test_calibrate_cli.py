@@ -11,16 +11,7 @@ from click.testing import CliRunner
 from jsonschema import Draft202012Validator
 from rdbev_cli.main import cli
 
-from rdbev_data.calibrate import (
-    QUANTITIES,
-    CalibrationReport,
-    Estimate,
-    SequenceCalibration,
-    calibrate,
-    calibrated_rig,
-    report_problems,
-    report_schema,
-)
+from rdbev_data import calibrate
 from rdbev_data.config import load_rig
 from rdbev_data.store import open_dataset
 
@@ -83,12 +74,12 @@ def test_rig_errors_are_found_and_judged(wrong_report: dict, rig_error_dataset: 
 
 def test_a_right_rig_is_ok(clean_dataset: Path) -> None:
     truth = _truth(clean_dataset)
-    data = calibrate(clean_dataset).to_dict()
+    data = calibrate.calibrate(clean_dataset).to_dict()
     assert abs(data["time_offset_ms"]["estimate"] - truth["time_offset_ms"]) < OFFSET_MS
     assert abs(data["yaw_deg"]["estimate"] - truth["true_radar"]["yaw_deg"]) < YAW_DEG
     assert abs(data["y_m"]["estimate"] - truth["true_radar"]["y_m"]) < Y_M
     assert abs(data["x_m"]["estimate"] - truth["true_radar"]["x_m"]) < 0.15
-    for key in QUANTITIES:
+    for key in calibrate.QUANTITIES:
         assert data[key]["verdict"] == "ok", (key, data[key])
     assert data["azimuth_mirrored"] is False and data["verdict"] == "ok"
 
@@ -117,40 +108,42 @@ def test_mirrored_rx_are_found_and_written(mirrored_dataset: Path, tmp_path: Pat
 
 def test_report_follows_its_schema(wrong_report: dict) -> None:
     data = {k: v for k, v in wrong_report.items() if not k.startswith("_")}
-    Draft202012Validator.check_schema(report_schema())
-    assert report_problems(data) == []
+    Draft202012Validator.check_schema(calibrate.report_schema())
+    assert calibrate.report_problems(data) == []
     broken = json.loads(json.dumps(data))
     broken["yaw_deg"]["verdict"] = "insufficient data"  # but an estimate is given
-    assert any("yaw_deg" in p for p in report_problems(broken))
+    assert any("yaw_deg" in p for p in calibrate.report_problems(broken))
     del broken["x_m"]
-    assert any("'x_m' is a required property" in p for p in report_problems(broken))
+    assert any("'x_m' is a required property" in p for p in calibrate.report_problems(broken))
 
 
 def test_written_rig_holds_the_estimates(wrong_report: dict, rig_error_dataset: Path) -> None:
     rig = open_dataset(rig_error_dataset).rig
     fixed = load_rig(wrong_report["_rig"])
-    for key, (field, _) in QUANTITIES.items():
+    for key, (field, _) in calibrate.QUANTITIES.items():
         assert getattr(fixed.radar, field) == pytest.approx(wrong_report[key]["estimate"], abs=0.06)
         assert getattr(fixed.radar, field) != getattr(rig.radar, field)
     assert fixed.radar.rx_positions_m == rig.radar.rx_positions_m  # not mirrored
     # Everything else of the rig is kept as it was.
-    same = calibrated_rig(fixed, _no_estimates(wrong_report))
+    same = calibrate.calibrated_rig(fixed, _no_estimates(wrong_report))
     assert same == fixed
 
 
-def _no_estimates(report: dict) -> CalibrationReport:
+def _no_estimates(report: dict) -> calibrate.CalibrationReport:
     """A report that estimated nothing (every quantity insufficient, not mirrored)."""
     quantities = {
-        key: Estimate(None, None, report[key]["rig"], "insufficient data", "none")
-        for key in QUANTITIES
+        key: calibrate.Estimate(None, None, report[key]["rig"], "insufficient data", "none")
+        for key in calibrate.QUANTITIES
     }
-    pooled = SequenceCalibration("all", 0, quantities, False, {"rig": None, "estimate": None})
-    return CalibrationReport("x", "0.5", "all", pooled)
+    pooled = calibrate.SequenceCalibration(
+        "all", 0, quantities, False, {"rig": None, "estimate": None}
+    )
+    return calibrate.CalibrationReport("x", "0.5", "all", pooled)
 
 
 def test_workers_give_the_same_estimates_as_a_serial_run(two_drives_dataset: Path) -> None:
     def estimates(workers: int) -> dict:
-        data = calibrate(two_drives_dataset, workers=workers).to_dict()
+        data = calibrate.calibrate(two_drives_dataset, workers=workers).to_dict()
         del data["seconds"]
         return data
 
@@ -160,20 +153,20 @@ def test_workers_give_the_same_estimates_as_a_serial_run(two_drives_dataset: Pat
 
 
 def test_standing_still_gives_no_time_offset(standing_dataset: Path) -> None:
-    data = calibrate(standing_dataset).to_dict()
+    data = calibrate.calibrate(standing_dataset).to_dict()
     offset = data["time_offset_ms"]
     assert offset["estimate"] is None and offset["verdict"] == "insufficient data"
     assert "speed hardly changes" in offset["reason"]
     assert data["yaw_deg"]["verdict"] in ("ok", "insufficient data")
     assert data["verdict"] != "recalibrate"
-    assert report_problems(data) == []
+    assert calibrate.report_problems(data) == []
 
 
 def test_too_short_a_drive_is_insufficient_data(short_dataset: Path) -> None:
     result = CliRunner().invoke(cli, ["calibrate", str(short_dataset), "--json", "-"])
     assert result.exit_code == 0, result.output
     data = json.loads(result.output)
-    for key in QUANTITIES:
+    for key in calibrate.QUANTITIES:
         assert data[key]["verdict"] == "insufficient data" and data[key]["reason"]
     assert data["verdict"] == "insufficient data"
     text = CliRunner().invoke(cli, ["calibrate", str(short_dataset)]).output
