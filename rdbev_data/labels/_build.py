@@ -214,7 +214,7 @@ def build_labels(
     with another configuration (unless ``overwrite``).
     """
     from ..parallel import map_sequences
-    from ..store import consolidate, open_dataset
+    from ..store import consolidate, consolidated_nodes, is_url, open_dataset
 
     started = time.perf_counter()
     dataset = open_dataset(location)
@@ -268,7 +268,13 @@ def build_labels(
     results = map_sequences(
         _label_sequence, tasks, workers, scheduler, progress, lambda s: s.n_frames
     )
-    if todo or restated:
+    # A run killed after its last label set was published but before it consolidated
+    # leaves nothing to label and stale consolidated metadata: the rerun consolidates then.
+    unlisted = False
+    if done and not is_url(local):
+        listed = consolidated_nodes(local)
+        unlisted = any(f"sequences/{s.seq_id}/labels/{key}" not in listed for s in done)
+    if todo or restated or unlisted:
         consolidate(local)
     by_id = {s.seq_id: s for s in done + results}
     return LabelsReport(

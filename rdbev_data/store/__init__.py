@@ -24,7 +24,9 @@ predictions store, exports):
   :data:`TEMP_PREFIX`) and renamed into place by :func:`publish` (``replace``: the old
   node is moved aside first, so readers see the old or the new, never a mix);
   :func:`remove_dead_leftovers` removes what killed writers left, :func:`remove_tree`
-  a node, :func:`read_node_attrs` reads a node's attributes from its ``zarr.json``.
+  a node, :func:`read_node_attrs` reads a node's attributes from its ``zarr.json``;
+  :func:`consolidate` rewrites the consolidated metadata and :func:`consolidated_nodes`
+  lists the nodes it holds.
 - Array layouts: :data:`SEQUENCE_ARRAYS` (path -> :class:`ArrayLayout`: dtype, dims,
   chunking), :data:`INDEX_FILE`, :data:`ROOT_KEY` (the root record's attribute) and
   :func:`sharding_codec`, the sharded, crc32c-checked codec chain of every array the
@@ -33,7 +35,14 @@ predictions store, exports):
 
 from ._card import dataset_card, dataset_summary, summary_text
 from ._checked import CheckedArray, DatasetCorruptError
-from ._fsops import consolidate, publish, read_node_attrs, remove_dead_leftovers, remove_tree
+from ._fsops import (
+    consolidate,
+    consolidated_nodes,
+    publish,
+    read_node_attrs,
+    remove_dead_leftovers,
+    remove_tree,
+)
 from ._labels_io import write_labels
 from ._layout import (
     FORMAT_NAME,
@@ -78,6 +87,7 @@ __all__ = [
     "SequenceReader",
     "SequenceWriter",
     "consolidate",
+    "consolidated_nodes",
     "dataset_card",
     "dataset_summary",
     "dataset_warnings",

@@ -29,6 +29,7 @@ from ._remote import TempHidingStore, local_path
 
 __all__ = [
     "consolidate",
+    "consolidated_nodes",
     "exchange",
     "held_by_other_writer",
     "mark_owner",
@@ -308,6 +309,27 @@ def consolidate(location: str | Path) -> None:
     with names_path(path / "zarr.json"), warnings.catch_warnings():
         warnings.simplefilter("ignore", ZarrUserWarning)
         zarr.consolidate_metadata(store, zarr_format=3)
+
+
+def consolidated_nodes(location: str | Path) -> frozenset[str]:
+    """The node names (``sequences/<id>/labels/<res>``, ...) the consolidated metadata of
+    the local dataset at ``location`` lists; empty when it has none.  Reads only the root
+    ``zarr.json``: a cheap check of whether :func:`consolidate` still has work to do."""
+    path = local_path(location, "read the consolidated metadata of") / "zarr.json"
+    try:
+        with names_path(path):
+            record = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DatasetNotFoundError(
+            f"no dataset at {str(path.parent)!r} (no zarr.json there): check the path"
+        ) from None
+    except json.JSONDecodeError as exc:
+        raise DatasetError(
+            f"{path}: not JSON ({exc}); the dataset's root record is damaged"
+        ) from None
+    consolidated = record.get("consolidated_metadata") if isinstance(record, dict) else None
+    listed = consolidated.get("metadata") if isinstance(consolidated, dict) else None
+    return frozenset(listed) if isinstance(listed, dict) else frozenset()
 
 
 def remove_tree(path: Path, *, ignore_errors: bool = False) -> None:

@@ -358,3 +358,26 @@ def test_pos_frac_is_nan_without_supervised_cells() -> None:
 
     stats = SequenceLabelStats("x", 1)
     assert math.isnan(stats.pos_frac) and stats.record()["pos_frac"] is None
+
+
+def test_a_rerun_consolidates_what_a_killed_run_published(
+    labels_dataset: MakeDataset, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Killed after its last label set was published but before it consolidated, a run
+    leaves nothing to label; the rerun must still bring the consolidated metadata up to date."""
+    import rdbev_data.store as store
+
+    path = labels_dataset()
+    with monkeypatch.context() as patch:
+        patch.setattr(store, "consolidate", lambda location: None)  # the kill
+        build_labels(path, 0.5)
+    key = "sequences/seq-a/labels/0.5"
+    assert key not in store.consolidated_nodes(path)
+    assert any("consolidated metadata is stale" in p for p in store.validate_dataset(path))
+    again = build_labels(path, 0.5)
+    assert again.labelled == 0 and again.skipped == 3
+    assert key in store.consolidated_nodes(path)
+    assert store.validate_dataset(path) == []
+    stamp = (path / "zarr.json").stat().st_mtime_ns
+    build_labels(path, 0.5)  # up to date: the root record is left alone
+    assert (path / "zarr.json").stat().st_mtime_ns == stamp
