@@ -80,6 +80,11 @@ class DopplerSpeed:
         out: np.ndarray = self._read(spectrum, bins).mean(1)
         return out
 
+    def speed_score(self, spectrum: np.ndarray, speed_mps: float) -> float:
+        """:meth:`score` of one speed along the boresight (how ``rdbev calibrate`` picks
+        among the LiDAR registration's starts, :mod:`._odometry`)."""
+        return float(self.score(spectrum, np.array([speed_mps]))[0])
+
     @staticmethod
     def _read(spectrum: np.ndarray, bins: np.ndarray) -> np.ndarray:
         """The spectrum at fractional Doppler bins (S, K), linear between bins, folded."""

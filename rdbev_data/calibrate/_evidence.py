@@ -10,6 +10,7 @@ around the LiDAR's.  Nothing is written.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -92,9 +93,14 @@ def sequence_evidence(
     spectra, plain, mirrored, capon = [], [], [], []
     cells, cell_frame = [], []
     for i in range(n):
-        registration.add(reader.points(i), int(lidar_ns[i]))
         cube = reader.cube(i)
-        spectra.append(doppler.spectrum(cube))
+        spectrum = doppler.spectrum(cube)
+        spectra.append(spectrum)
+        registration.add(
+            reader.points(i),
+            int(lidar_ns[i]),
+            functools.partial(doppler.speed_score, spectrum),
+        )
         # The speed over the last scan interval says whether the radar moved.
         moving = abs(registration.last_speed_mps) >= CAPON_MIN_SPEED_MPS
         a, b = maps.maps(cube, capon=moving)

@@ -13,12 +13,23 @@ the correspondence bound, and ICP from standstill would settle short.  So it sta
 from each of :data:`START_SPEEDS_MPS` (times the time between the scans) along the
 LiDAR's x axis and keeps the fit that matched the most points within
 :data:`_TIGHT_M` (within the correspondence bound, a fit that settled 0.2 m short
-matches as many points as the right one, only worse).
+matches as many points as the right one, only worse).  Along a street of walls and
+parked cars that is not enough: scans taken 0.8 m apart also match well shifted by
+nothing along the road (a simulated drive that started at 7.9 m/s was registered at
+0.1 m/s, and every later fit started from there).  When the caller passes ``judge``
+(``rdbev calibrate`` passes the radar's Doppler score of a speed,
+:meth:`._doppler.DopplerSpeed.speed_score`, which has no such blind direction), it
+picks the basin: of the starts' fits that matched at least :data:`_TRUSTED_FITNESS` of
+the points within the correspondence bound, the one whose speed it scores highest, and
+the tightest of the fits within :data:`_SAME_BASIN_MPS` of that speed is kept (so the
+speed itself is still the LiDAR's alone, and the time offset compares two independent
+series).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +44,8 @@ START_SPEEDS_MPS = (0.0, -5.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
 _TIGHT_M = 0.15
 #: A fit that matched fewer points than this fraction is not started from.
 _TRUSTED_FITNESS = 0.5
+#: Fits whose speeds lie this close (m/s) settled in the same basin.
+_SAME_BASIN_MPS = 1.0
 
 
 @dataclass(frozen=True)
@@ -106,8 +119,12 @@ class ScanRegistration:
         )
         return cloud
 
-    def add(self, points: np.ndarray, time_ns: int) -> None:
-        """Scan float32 (N, >=3) (LiDAR frame) taken at ``time_ns``."""
+    def add(
+        self, points: np.ndarray, time_ns: int, judge: Callable[[float], float] | None = None
+    ) -> None:
+        """Scan float32 (N, >=3) (LiDAR frame) taken at ``time_ns``; ``judge`` scores a
+        forward speed (m/s, higher is likelier) when the fit needs a start (see the
+        module docstring)."""
         cloud = self._cloud(points)
         previous, self._previous = self._previous, cloud
         dt_ns = time_ns - self._previous_ns
@@ -118,16 +135,7 @@ class ScanRegistration:
         if self._guess is not None:
             result = self._register(cloud, previous, self._guess)
         else:
-            best = -1.0
-            for speed in START_SPEEDS_MPS:
-                guess = np.eye(4)
-                guess[0, 3] = speed * dt_ns * 1e-9
-                fit = self._register(cloud, previous, guess)
-                tight = o3d.pipelines.registration.evaluate_registration(
-                    cloud, previous, _TIGHT_M, fit.transformation
-                ).fitness
-                if tight > best:
-                    best, result = tight, fit
+            result = self._start(cloud, previous, dt_ns * 1e-9, judge)
         pose = np.asarray(result.transformation)
         self._guess = pose if result.fitness >= _TRUSTED_FITNESS else None
         dt = dt_ns * 1e-9
@@ -142,6 +150,34 @@ class ScanRegistration:
         self._lateral.append(lateral / dt)
         self._rates.append(turn / dt)
         self._fitness.append(float(result.fitness))
+
+    def _start(
+        self,
+        cloud: o3d.geometry.PointCloud,
+        previous: o3d.geometry.PointCloud,
+        dt_s: float,
+        judge: Callable[[float], float] | None,
+    ) -> o3d.pipelines.registration.RegistrationResult:
+        """The fit from the best of :data:`START_SPEEDS_MPS` (see the module docstring)."""
+        fits = []
+        for speed in START_SPEEDS_MPS:
+            guess = np.eye(4)
+            guess[0, 3] = speed * dt_s
+            fit = self._register(cloud, previous, guess)
+            tight = o3d.pipelines.registration.evaluate_registration(
+                cloud, previous, _TIGHT_M, fit.transformation
+            ).fitness
+            fits.append((tight, fit))
+        trusted = [pair for pair in fits if pair[1].fitness >= _TRUSTED_FITNESS]
+        if judge is not None and trusted:
+            speeds = [float(np.asarray(fit.transformation)[0, 3]) / dt_s for _, fit in trusted]
+            likeliest = max(speeds, key=judge)
+            fits = [
+                pair
+                for pair, speed in zip(trusted, speeds, strict=True)
+                if abs(speed - likeliest) <= _SAME_BASIN_MPS
+            ]
+        return max(fits, key=lambda pair: pair[0])[1]
 
     def _register(
         self, cloud: o3d.geometry.PointCloud, previous: o3d.geometry.PointCloud, guess: np.ndarray

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -143,6 +144,27 @@ def test_lidar_speed_and_yaw_rate_from_registration() -> None:
     assert np.abs(motion.speed_mps - truth).max() < 0.08
     rate = np.array([sim.scene.ego.speed(x) * sim.scene.road.curvature_per_m for x in t])
     assert np.abs(motion.yaw_rate_rps - rate).max() < 0.01
+
+
+@pytest.mark.slow
+def test_the_radar_picks_the_start_where_the_street_looks_alike() -> None:
+    """A drive that starts at 7.9 m/s along walls and parked cars: the scans also match
+    well unshifted, and the tightest match is that wrong one; the radar's Doppler,
+    which has no such blind direction, picks the right start."""
+    options = SimOptions(lidar=LidarSimOptions(azimuth_decimation=3))
+    sim = SequenceSim(0, seconds=1.0, seed=9, options=options)
+    doppler = DopplerSpeed(sim.rig.radar)
+    truth = sim.scene.ego.speed(0.05)
+    assert truth > 7.0
+    alone, judged = ScanRegistration(), ScanRegistration()
+    for j in range(3):
+        scan = sim.lidar_scan(j).scan
+        k = int(np.argmin([abs(sim.radar_time_ns(i) - scan.stamp_ns) for i in range(sim.n_radar)]))
+        spectrum = doppler.spectrum(sim.radar_frame(k).frame.cube)
+        alone.add(scan.points(), scan.stamp_ns)
+        judged.add(scan.points(), scan.stamp_ns, functools.partial(doppler.speed_score, spectrum))
+    assert np.abs(alone.motion().speed_mps).max() < 1.0  # the blind start, as it was
+    assert np.abs(judged.motion().speed_mps - truth).max() < 0.2
 
 
 # -- mount ----------------------------------------------------------------------------
