@@ -48,7 +48,7 @@ the left on 20 s drives), a bias the jackknife spread does not include.  Part of
 the cut: the cells stop at the rig's field of view less a margin while the map runs on
 to the field's edge, so structure that continues past the cut (parked cars along the
 kerb) can be read further out at no loss.  Cutting the cells in each candidate pose's
-own frame instead removed most of the lateral pull on those drives but favours poses
+own frame instead removed much of the lateral pull on those drives but favours poses
 that take in bright cells, so it is not done.  What the data must hold: labelled,
 occupied cells at several azimuths (three of the four quarters of the field of view) and
 ranges (nearer and farther than 25 m), in at least :data:`MIN_FRAMES` frames; otherwise,

@@ -16,7 +16,7 @@ LiDAR's x axis and keeps the fit that matched the most points within
 matches as many points as the right one, only worse).  Along a street of walls and
 parked cars that is not enough: scans taken 0.8 m apart also match well shifted by
 nothing along the road (a simulated drive that started at 7.9 m/s was registered at
-0.1 m/s, and every later fit started from there).  When the caller passes ``judge``
+under 1 m/s, and every later fit started from there).  When the caller passes ``judge``
 (``rdbev calibrate`` passes the radar's Doppler score of a speed,
 :meth:`._doppler.DopplerSpeed.speed_score`, which has no such blind direction), it
 picks the basin: of the starts' fits that matched at least :data:`_TRUSTED_FITNESS` of
