@@ -8,6 +8,7 @@ where reading stopped early (``None`` when the file was read to its end).
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import ClassVar, Protocol, Self, runtime_checkable
@@ -107,9 +108,10 @@ class Closeable:
         self.close()
 
 
-class BatchSource(Closeable):
+class BatchSource(Closeable, ABC):
     """What readers and recordings share: :meth:`datagram_batches` checks
-    ``max_datagrams`` when called, then leaves the batching to :meth:`_batches`."""
+    ``max_datagrams`` when called, then leaves the batching to :meth:`_batches`, which
+    each concrete reader and :class:`~rdbev_data.sources.Recording` implements."""
 
     def datagram_batches(
         self,
@@ -121,10 +123,11 @@ class BatchSource(Closeable):
         """Datagrams of ``streams`` packed into batches of at most ``max_datagrams``."""
         return self._batches(streams, parse_max_datagrams(max_datagrams), payload_field)
 
+    @abstractmethod
     def _batches(
         self, streams: Collection[str], max_datagrams: int, payload_field: str
     ) -> Iterator[DatagramBatch]:
-        raise NotImplementedError
+        """Datagrams of ``streams`` in batches of at most ``max_datagrams`` (checked)."""
 
 
 class ReaderBase(BatchSource):
