@@ -297,14 +297,22 @@ def names_path(path: Path) -> Iterator[None]:
         raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
 
 
-def consolidate(location: str | Path) -> None:
-    """Rewrite the consolidated metadata of a local dataset (after labels were added),
-    leaving out nodes still being written, so remote readers see every finished node."""
-    path = local_path(location, "consolidate")
+def _root_json(location: str | Path, action: str) -> Path:
+    """The root ``zarr.json`` of the local dataset at ``location`` (``action`` names
+    what needs it when ``location`` is a URL); a :class:`DatasetNotFoundError` when
+    there is none."""
+    path = local_path(location, action)
     if not (path / "zarr.json").is_file():
         raise DatasetNotFoundError(
             f"no dataset at {str(path)!r} (no zarr.json there): check the path"
         )
+    return path / "zarr.json"
+
+
+def consolidate(location: str | Path) -> None:
+    """Rewrite the consolidated metadata of a local dataset (after labels were added),
+    leaving out nodes still being written, so remote readers see every finished node."""
+    path = _root_json(location, "consolidate").parent
     store = TempHidingStore(LocalStore(path))
     with names_path(path / "zarr.json"), warnings.catch_warnings():
         warnings.simplefilter("ignore", ZarrUserWarning)
@@ -315,14 +323,10 @@ def consolidated_nodes(location: str | Path) -> frozenset[str]:
     """The node names (``sequences/<id>/labels/<res>``, ...) the consolidated metadata of
     the local dataset at ``location`` lists; empty when it has none.  Reads only the root
     ``zarr.json``: a cheap check of whether :func:`consolidate` still has work to do."""
-    path = local_path(location, "read the consolidated metadata of") / "zarr.json"
+    path = _root_json(location, "read the consolidated metadata of")
     try:
         with names_path(path):
             record = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DatasetNotFoundError(
-            f"no dataset at {str(path.parent)!r} (no zarr.json there): check the path"
-        ) from None
     except json.JSONDecodeError as exc:
         raise DatasetError(
             f"{path}: not JSON ({exc}); the dataset's root record is damaged"
