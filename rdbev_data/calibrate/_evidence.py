@@ -4,8 +4,10 @@
 task, like ``rdbev labels``): one pass over the frames reads each cube, LiDAR scan and
 label grid, registers the scan on the previous one (:mod:`._odometry`), keeps the
 cube's Doppler x azimuth spectrum (:mod:`._doppler`) and its range x direction maps
-(:mod:`._mount`: Capon's once the LiDAR says the ego moves), and the occupied cells; after the pass the radar's speeds are found
-around the LiDAR's.  Nothing is written.
+(:mod:`._mount`: the echoes of the static world's Doppler band, placed where they came
+from; the band from the radar's speed, its fold from the LiDAR's), and the occupied
+cells; after the pass the radar's speeds are found around the LiDAR's.  Nothing is
+written.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import numpy as np
 
 from ..config import GridSpec, RadarConfig
 from ._doppler import DopplerSpeed, single_tx_chirp
-from ._mount import CAPON_MIN_SPEED_MPS, CellMask, MountSamples, RadarMaps
+from ._mount import MOVING_MIN_SPEED_MPS, CellMask, MountSamples, RadarMaps
 from ._odometry import LidarMotion, ScanRegistration
 
 __all__ = ["SequenceEvidence", "grid_of", "sequence_evidence"]
@@ -90,7 +92,7 @@ def sequence_evidence(
     radar_ns = np.asarray(reader.radar_time_ns, np.int64)
     lidar_ns = np.asarray(reader.lidar_time_ns, np.int64)
     n = reader.n_frames
-    spectra, plain, mirrored, capon = [], [], [], []
+    spectra, plain, mirrored, moved = [], [], [], []
     cells, cell_frame = [], []
     for i in range(n):
         cube = reader.cube(i)
@@ -101,12 +103,15 @@ def sequence_evidence(
             int(lidar_ns[i]),
             functools.partial(doppler.speed_score, spectrum),
         )
-        # The speed over the last scan interval says whether the radar moved.
-        moving = abs(registration.last_speed_mps) >= CAPON_MIN_SPEED_MPS
-        a, b = maps.maps(cube, capon=moving)
+        # The speed over the last scan interval says whether the radar moved, and sets
+        # the fold of the radar's own speed, which places the static world's Doppler band.
+        lidar_speed = registration.last_speed_mps
+        moving = abs(lidar_speed) >= MOVING_MIN_SPEED_MPS
+        speed = doppler.best_speed(spectrum, lidar_speed) if i > 0 else None
+        a, b = maps.maps(cube, speed)
         plain.append(a)
         mirrored.append(b)
-        capon.append(moving)
+        moved.append(moving)
         occupied = mask.cells(np.asarray(labels[i]))
         cells.append(occupied)
         cell_frame.append(np.full(len(occupied), i, np.int64))
@@ -128,7 +133,7 @@ def sequence_evidence(
         speed_mps=_at(lidar_ns, motion, motion.speed_mps),
         lateral_mps=_at(lidar_ns, motion, motion.lateral_mps),
         yaw_rate_rps=_at(lidar_ns, motion, motion.yaw_rate_rps),
-        capon=np.asarray(capon, bool),
+        moving=np.asarray(moved, bool),
         block=np.arange(n, dtype=np.int64) // _BLOCK_FRAMES,
     )
     return SequenceEvidence(seq_id, n, radar_ns, speeds, motion, samples)

@@ -14,15 +14,26 @@ frame's gain decides anything.  A yaw error turns every target about the radar, 
 lateral error shifts near and far targets alike (targets at several ranges tell the two
 apart), a forward error moves them in range.
 
-Maps: the single-TX chirp's Capon (minimum-variance) power ``1 / (a^H S_r^-1 a)``, with
-``S_r`` the rx covariance of range gate r over the Doppler bins, on 8 direction sines
-per main lobe.  Capon because the 8-rx delay-and-sum beam is 14 deg wide: its agreement
-hardly changes when yaw and lateral offset trade against each other, and the search
-slides along that ridge.  A moving radar sees its static world spread over Doppler, so
-the covariance has the many snapshots Capon needs; a standing one sees it all in one
-Doppler bin, where Capon's nulls misplace coherent echoes, so frames slower than
-:data:`CAPON_MIN_SPEED_MPS` get delay-and-sum maps
-(:func:`rdbev_data.beamform.range_azimuth_power`) and are used only when fewer than
+Maps: where each echo came from.  A radar moving at speed v sees a static point at
+direction theta from its travel close at ``v cos(theta)``, so at one range gate and one
+Doppler bin the static world lies in at most two directions (either side of the travel),
+and most range-Doppler cells above the noise hold a single echo.  The single-TX chirp's
+8 rx phases of such a cell give its direction far more finely than the 14 deg beam: the
+peak of the delay-and-sum response over the cell (8 search sines per main lobe,
+parabolic in log power between them) is the maximum-likelihood direction of one echo.
+A cell is placed when its power is :data:`_MIN_EXCESS_DB` above the frame's median cell
+and its beam peak holds :data:`_MIN_COHERENCE` of its power across the rx (several
+echoes of one cell share it out); the map is the placed cells' power at (gate, sine),
+blurred by :data:`_BLUR_SINE` in sine and :data:`_BLUR_GATES` gates.  Maps of whole
+gates (delay-and-sum or Capon over the gate's Doppler bins) blend every echo of a gate,
+and their peaks lean toward bright neighbours: on the simulator's streets that moved
+the best pose by tenths of a degree along the ridge described below.  Moving objects
+are left out: only the static world's Doppler band is placed (range rates of static
+clutter within :data:`_STATIC_BAND_DEG` of the boresight at the frame's radar speed,
+:data:`_BAND_MARGIN_BINS` bins either side), since their LiDAR cells were scanned at
+another instant than the radar's and ego motion does not move them.  A standing radar
+sees its whole static world in one Doppler bin, where few cells hold one echo, so frames
+slower than :data:`MOVING_MIN_SPEED_MPS` are used only when fewer than
 :data:`MIN_FRAMES` frames moved.
 
 Motion: the radar measured ``dt = t_radar - tau - t_lidar`` after the LiDAR scanned
@@ -65,7 +76,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..beamform import leakage_gates, range_azimuth_power, steering_vectors
+from ..beamform import leakage_gates, steering_vectors
 from ..config import GridSpec, RadarConfig
 from ._kernels import pose_agreement
 
@@ -73,6 +84,7 @@ __all__ = [
     "MAX_OFFSET_SPREAD_M",
     "MAX_YAW_SPREAD_DEG",
     "MIN_FRAMES",
+    "MOVING_MIN_SPEED_MPS",
     "CellMask",
     "MountFit",
     "MountSamples",
@@ -88,80 +100,141 @@ MAX_YAW_SPREAD_DEG = 1.0
 MAX_OFFSET_SPREAD_M = 0.3
 _COARSE_FRAMES = 150
 _FOV_MARGIN_DEG = 7.0
-_MIN_RANGE_M = 2.0
+#: Cells nearer than this are left out: there a 0.5 m cell spans 4 deg, and the radar
+#: sees an object's lower faces where the roof LiDAR outlines it from above (on the
+#: simulator's streets those cells pulled the lateral offset about 0.1 m aside).
+_MIN_RANGE_M = 8.0
 _SPLIT_RANGE_M = 25.0
-_OVERSAMPLE = 8
-_LOADING = 0.01
-#: Frames slower than this (m/s) get delay-and-sum maps: standing, the static world
-#: shares one Doppler bin, its echoes add coherently and Capon's nulls misplace them.
-CAPON_MIN_SPEED_MPS = 1.0
+#: The radar maps (:class:`RadarMaps`): search sines per main lobe, map sines per
+#: search sine; a cell is placed when its power is this far above the frame's median
+#: cell (dB) and its beam peak holds this share of its power across the rx; each
+#: placed cell is blurred by this (one sigma) in sine and in range gates.
+_SEARCH_PER_LOBE = 8
+_MAP_PER_SEARCH = 2
+_MIN_EXCESS_DB = 10.0
+_MIN_COHERENCE = 0.8
+_BLUR_SINE = 0.01
+_BLUR_GATES = 0.5
+#: The static world's Doppler band: static clutter within this angle of the boresight,
+#: widened by this many bins either side (the true mount may be a few degrees off).
+_STATIC_BAND_DEG = 40.0
+_BAND_MARGIN_BINS = 3
+#: Frames slower than this (m/s) count as standing (:func:`moving_frames`): their
+#: static world shares one Doppler bin, where few cells hold a single echo.
+MOVING_MIN_SPEED_MPS = 1.0
 
 
 class RadarMaps:
     """Range x direction-sine maps of cubes (dB above each gate's median), as the rig
-    says the rx sit and with their order reversed."""
+    says the rx sit and with their order reversed: each range-Doppler cell that holds
+    one echo, placed at that echo's direction (see the module docstring)."""
 
     def __init__(self, radar: RadarConfig, chirp: int) -> None:
         positions = np.asarray(radar.rx_positions_m, np.float64)
         n = positions.size
         aperture = float(np.ptp(positions)) * n / max(n - 1, 1)
-        du = radar.wavelength_m / max(aperture, 1e-9) / _OVERSAMPLE
+        lobe = radar.wavelength_m / max(aperture, 1e-9)
         u_max = math.sin(math.radians(min(radar.hfov_deg / 2, 89.0)))
-        count = int(math.ceil(2 * u_max / du)) + 1
-        self.sines = np.linspace(-u_max, u_max, count)
+        count = int(math.ceil(2 * u_max / (lobe / _SEARCH_PER_LOBE))) + 1
+        self._search = np.linspace(-u_max, u_max, count)
+        self.sines = np.linspace(-u_max, u_max, _MAP_PER_SEARCH * (count - 1) + 1)
         self.du = float(self.sines[1] - self.sines[0])
         self.range_gate_m = radar.range_gate_m
-        angles = np.arcsin(self.sines)
+        self.doppler_bin_mps = radar.doppler_bin_mps
         mirrored = dataclasses.replace(
             radar,
             rx_positions_m=tuple(reversed(radar.rx_positions_m)),
             rx_gain=tuple(reversed(radar.rx_gain)),
             rx_phase_deg=tuple(reversed(radar.rx_phase_deg)),
         )
-        self._steering = np.concatenate(
+        angles = np.arcsin(self._search)
+        steering = np.concatenate(
             [steering_vectors(radar, angles), steering_vectors(mirrored, angles)]
         )
-        self._chirps = [chirp]
+        self._steering_h = np.ascontiguousarray(steering.conj())
+        self._norm = (np.abs(steering) ** 2).sum(1).astype(np.float64)
+        self._chirp = chirp
         self._leak = leakage_gates(radar)
 
-    def maps(self, cube: np.ndarray, capon: bool) -> tuple[np.ndarray, np.ndarray]:
-        """float32 (R, K) maps of one cube: (as the rig says, rx order reversed); Capon
-        power when ``capon`` (a moving radar), else delay-and-sum."""
-        k = self.sines.size
-        if capon:
-            power = self._capon(cube)
-        else:
-            power = range_azimuth_power(cube, self._steering, self._chirps).astype(np.float64)
-        return self._excess_db(power[:, :k]), self._excess_db(power[:, k:])
+    def maps(self, cube: np.ndarray, speed_mps: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """float32 (R, K) maps of one int16 cube: (as the rig says, rx order reversed).
+        ``speed_mps`` the radar's speed along its boresight when known: the cells off
+        the static world's Doppler band are then left out; None keeps every cell."""
+        x = np.asarray(cube[self._chirp], np.float32)
+        n_rx, n_range, n_doppler = x.shape[:3]
+        z = (x[..., 0] + 1j * x[..., 1]).astype(np.complex64).reshape(n_rx, -1)
+        power = (z.real**2 + z.imag**2).sum(0, dtype=np.float64)
+        noise = max(float(np.median(power)), 1e-12)
+        cells = np.flatnonzero(power > noise * 10.0 ** (_MIN_EXCESS_DB / 10.0))
+        cells = cells[cells // n_doppler >= self._leak]
+        if speed_mps is not None:
+            cells = cells[np.isin(cells % n_doppler, self.static_bins(speed_mps, n_doppler))]
+        response = np.abs(self._steering_h @ z[:, cells]) ** 2  # (2K, n)
+        k = self._search.size
+        shape = (n_range, n_doppler)
+        return (
+            self._placed(response[:k], self._norm[:k], cells, power, noise, shape),
+            self._placed(response[k:], self._norm[k:], cells, power, noise, shape),
+        )
 
-    def _capon(self, cube: np.ndarray) -> np.ndarray:
-        """float64 (R, 2K) Capon power ``1 / (a^H S_r^-1 a)`` with ``S_r`` the rx
-        covariance of gate r over the chirp's Doppler bins, 1 % diagonal loading."""
-        x = cube[self._chirps[0]].astype(np.float64)
-        z = x[..., 0] + 1j * x[..., 1]  # (n_rx, R, D)
-        n_rx = z.shape[0]
-        cov = np.einsum("ird,jrd->rij", z, z.conj()) / max(z.shape[2], 1)
-        level = np.real(np.trace(cov, axis1=1, axis2=2)) / n_rx
-        cov += (_LOADING * level + 1e-9)[:, None, None] * np.eye(n_rx)[None]
-        inverse = np.linalg.inv(cov)
-        a = self._steering.astype(np.complex128)
-        quadratic = np.einsum("ki,rij,kj->rk", a.conj(), inverse, a).real
-        out: np.ndarray = 1.0 / np.maximum(quadratic, 1e-300)
-        return out
+    def static_bins(self, speed_mps: float, n_doppler: int) -> np.ndarray:
+        """int64 Doppler bins of the static world for a radar moving at ``speed_mps``
+        along its boresight: range rates ``-v cos(theta)`` for theta within
+        :data:`_STATIC_BAND_DEG`, :data:`_BAND_MARGIN_BINS` either side (folded as the
+        sensor folds them, approaching targets in the low positive bins)."""
+        edge = math.cos(math.radians(_STATIC_BAND_DEG))
+        ends = sorted((speed_mps / self.doppler_bin_mps, speed_mps * edge / self.doppler_bin_mps))
+        lo = math.floor(ends[0]) - _BAND_MARGIN_BINS
+        hi = math.ceil(ends[1]) + _BAND_MARGIN_BINS
+        return np.unique(np.arange(lo, hi + 1) % n_doppler)
 
-    def _excess_db(self, power: np.ndarray) -> np.ndarray:
-        floor = 1e-9 * max(float(power.max()), 1e-30)
-        db = 10.0 * np.log10(power + floor)
+    def _placed(
+        self,
+        response: np.ndarray,
+        norm: np.ndarray,
+        cells: np.ndarray,
+        power: np.ndarray,
+        noise: float,
+        shape: tuple[int, int],
+    ) -> np.ndarray:
+        """The map of the cells whose beam peak holds :data:`_MIN_COHERENCE` of their
+        power: each cell's power at its gate and its peak's sine (parabolic in log
+        power between the search sines), blurred, in dB above each gate's median."""
+        from scipy.ndimage import gaussian_filter
+
+        n_search = response.shape[0]
+        peak = np.argmax(response, 0)
+        index = np.arange(cells.size)
+        top = response[peak, index]
+        keep = (top >= _MIN_COHERENCE * norm[peak] * power[cells]) & (peak > 0)
+        keep &= peak < n_search - 1
+        peak, index, cells = peak[keep], index[keep], cells[keep]
+        left = np.log(response[peak - 1, index] + 1e-30)
+        centre = np.log(response[peak, index] + 1e-30)
+        right = np.log(response[peak + 1, index] + 1e-30)
+        curve = left - 2.0 * centre + right
+        safe = np.where(curve < 0, curve, -1.0)
+        shift = np.where(curve < 0, np.clip(0.5 * (left - right) / safe, -0.5, 0.5), 0.0)
+        position = (peak + shift) * _MAP_PER_SEARCH  # fractional index into self.sines
+        k0 = np.clip(np.floor(position).astype(np.int64), 0, self.sines.size - 2)
+        frac = np.clip(position - k0, 0.0, 1.0)
+        gate = cells // shape[1]
+        out = np.zeros((shape[0], self.sines.size), np.float64)
+        np.add.at(out, (gate, k0), power[cells] * (1.0 - frac))
+        np.add.at(out, (gate, k0 + 1), power[cells] * frac)
+        out = gaussian_filter(out, (_BLUR_GATES, _BLUR_SINE / self.du), mode="constant")
+        db = 10.0 * np.log10(out + noise)
         db -= np.median(db, axis=1, keepdims=True)
         db[: self._leak] = 0.0
-        out: np.ndarray = db.astype(np.float32)
-        return out
+        result: np.ndarray = db.astype(np.float32)
+        return result
 
 
 @dataclass(frozen=True)
 class CellMask:
     """The label cells the search reads: inside the rig's field of view less a margin
-    (so every candidate pose still sees them) and between 2 m and the radar's range.
+    (so every candidate pose still sees them) and between :data:`_MIN_RANGE_M` and the
+    radar's range.
     ``xy`` float64 (H, W, 2) cell centres (LiDAR frame), ``inside`` bool (H, W)."""
 
     xy: np.ndarray
@@ -203,7 +276,7 @@ class MountSamples:
     float32 (F, R, K) (see :class:`RadarMaps`); ``dt_s`` (F,) radar stamp minus LiDAR
     stamp (before the time offset), ``speed_mps``, ``lateral_mps`` and ``yaw_rate_rps``
     (F,) the LiDAR's velocity (along its x and y axes) and yaw rate at the frame;
-    ``capon`` bool (F,) whether the maps are Capon's (a moving frame); ``block`` int64
+    ``moving`` bool (F,) whether the radar moved (:data:`MOVING_MIN_SPEED_MPS`); ``block`` int64
     (F,) the jackknife stretch of each frame."""
 
     cells_xy: np.ndarray
@@ -214,7 +287,7 @@ class MountSamples:
     speed_mps: np.ndarray
     lateral_mps: np.ndarray
     yaw_rate_rps: np.ndarray
-    capon: np.ndarray
+    moving: np.ndarray
     block: np.ndarray
 
     _PER_FRAME = (
@@ -224,7 +297,7 @@ class MountSamples:
         "speed_mps",
         "lateral_mps",
         "yaw_rate_rps",
-        "capon",
+        "moving",
         "block",
     )
 
@@ -455,9 +528,9 @@ def mirror_test(
 
 
 def moving_frames(samples: MountSamples) -> MountSamples:
-    """The frames with Capon maps when there are at least :data:`MIN_FRAMES` of them,
-    else every frame (see the module docstring)."""
-    moving = np.flatnonzero(samples.capon)
+    """The frames in which the radar moved when there are at least :data:`MIN_FRAMES`
+    of them, else every frame (see the module docstring)."""
+    moving = np.flatnonzero(samples.moving)
     return samples.subset(moving) if moving.size >= MIN_FRAMES else samples
 
 

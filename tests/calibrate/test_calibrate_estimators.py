@@ -182,6 +182,64 @@ def test_agreement_kernel_matches_numpy() -> None:
     assert got == pytest.approx(want, rel=1e-5, abs=1e-6)
 
 
+_SPEED = 8.0
+
+
+def _echo_cube(
+    sines: list[float], gates: list[int], radial: list[float] | None = None
+) -> np.ndarray:
+    """A cube of point echoes (10 m^2) at direction sines ``sines`` and range gates
+    ``gates``, static for a radar moving at :data:`_SPEED` along its boresight unless
+    ``radial`` gives their range rates."""
+    model = RadarModel(RADAR, RadarSimOptions(noise_rms_counts=2.0))
+    u = np.asarray(sines)
+    r = np.asarray(gates) * RADAR.range_gate_m
+    pos = np.stack([r * np.sqrt(1 - u**2), r * u, np.zeros(u.size)], 1)
+    rate = -_SPEED * np.sqrt(1 - u**2) if radial is None else np.asarray(radial)
+    cube, _ = model.synthesize(
+        model.point_scatterers(pos, np.full(u.size, 10.0), rate), np.random.default_rng(3)
+    )
+    return cube
+
+
+def _peak_sine(grid: RadarMaps, row: np.ndarray, near: float) -> tuple[float, float]:
+    """(sine, dB) of the map row's peak within 0.1 of ``near`` (parabolic between sines)."""
+    window = np.flatnonzero(np.abs(grid.sines - near) <= 0.1)
+    k = int(window[np.argmax(row[window])])
+    a, b, c = row[k - 1], row[k], row[k + 1]
+    shift = 0.5 * (a - c) / (a - 2 * b + c) if a - 2 * b + c < 0 else 0.0
+    return float(grid.sines[k] + shift * grid.du), float(b)
+
+
+def _top_db(row: np.ndarray) -> float:
+    """The highest level (dB above the gate's median) of a map row."""
+    return float(row.max())
+
+
+def test_each_echo_is_placed_at_its_own_direction() -> None:
+    grid = RadarMaps(RADAR, 0)
+    sines, gates = [-0.4, -0.21, 0.05, 0.17, 0.33], [30, 55, 80, 105, 130]
+    plain, mirrored = grid.maps(_echo_cube(sines, gates), _SPEED)
+    for u, gate in zip(sines, gates, strict=True):
+        found, level = _peak_sine(grid, plain[gate], u)
+        # The 8-rx beam is 0.25 wide in sine; one echo's direction is far finer.
+        assert found == pytest.approx(u, abs=0.004) and level > 10.0
+        assert _peak_sine(grid, mirrored[gate], -u)[0] == pytest.approx(-u, abs=0.004)
+
+
+def test_cells_of_several_echoes_and_moving_echoes_are_left_out() -> None:
+    grid = RadarMaps(RADAR, 0)
+    # Two echoes in one range-Doppler cell (either side of the travel): their shared
+    # beam peak holds neither's direction, so the cell is not placed.
+    pair, _ = grid.maps(_echo_cube([-0.15, 0.15], [60, 60]), _SPEED)
+    assert _top_db(pair[60]) < 3.0
+    # A receding car is off the static world's Doppler band: placed only when the
+    # radar's speed is not known.
+    cube = _echo_cube([0.1], [70], radial=[5.0])
+    assert _top_db(grid.maps(cube, _SPEED)[0][70]) < 3.0
+    assert _peak_sine(grid, grid.maps(cube, None)[0][70], 0.1)[0] == pytest.approx(0.1, abs=0.004)
+
+
 def _render(grid: RadarMaps, targets: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:
     """float32 (R, K) map of point targets (LiDAR frame) blurred over a main lobe, seen
     from ``pose`` (yaw deg, x, y)."""
@@ -261,11 +319,14 @@ def test_mount_needs_structure_at_several_azimuths() -> None:
 
 def test_only_moving_frames_when_enough_moved() -> None:
     samples, _ = _synthetic_samples(False)
-    capon = np.arange(12) >= 1
+    moving = np.arange(12) >= 1
     mixed = MountSamples(
         samples.cells_xy,
         samples.cell_frame,
-        *(capon if name == "capon" else getattr(samples, name) for name in MountSamples._PER_FRAME),
+        *(
+            moving if name == "moving" else getattr(samples, name)
+            for name in MountSamples._PER_FRAME
+        ),
     )
     moved = moving_frames(mixed)
     assert moved.n_frames == 11 and moved.cell_frame.min() == 0
@@ -274,7 +335,7 @@ def test_only_moving_frames_when_enough_moved() -> None:
         samples.cells_xy,
         samples.cell_frame,
         *(
-            np.arange(12) >= 8 if name == "capon" else getattr(samples, name)
+            np.arange(12) >= 8 if name == "moving" else getattr(samples, name)
             for name in MountSamples._PER_FRAME
         ),
     )
