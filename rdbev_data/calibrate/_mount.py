@@ -51,18 +51,20 @@ azimuth runs the other way round and the fine search uses them.
 Occupancy seen by a roof LiDAR reaches over the tops of objects, while the radar sees
 their faces, so the forward offset comes out a few centimetres long on simulated
 streets.  Yaw and lateral offset are told apart only by how the targets' azimuth shift
-changes with range, and near targets, sharpest in metres, dominate the agreement: the
-best pose lies on a ridge (a small turn one way and a shift the other place them alike)
-along which the agreement barely changes.  On the simulator's streets (five seeds) the
-search slides down it consistently (yaw up to 0.5 deg to the right, y up to 0.14 m to
-the left on 20 s drives), a bias the jackknife spread does not include.  Part of it is
-the cut: the cells stop at the rig's field of view less a margin while the map runs on
-to the field's edge, so structure that continues past the cut (parked cars along the
-kerb) can be read further out at no loss.  Cutting the cells in each candidate pose's
-own frame instead removed much of the lateral pull on those drives but favours poses
-that take in bright cells, so it is not done.  What the data must hold: labelled,
-occupied cells at several azimuths (three of the four quarters of the field of view) and
-ranges (nearer and farther than 25 m), in at least :data:`MIN_FRAMES` frames; otherwise,
+changes with range: the best pose lies on a ridge (a small turn one way and a shift the
+other place the targets alike) along which the agreement barely changes, so whatever
+the radar and the LiDAR see differently moves the estimate along it.  On the
+simulator's (right-hand) streets it moves mostly one way, the yaw to the right and y
+to the left, a bias the jackknife spread does not include; the README's "Check your
+rig" has the sizes.  Part of it is the cut: the cells stop at the rig's field of view
+less a margin while the map runs on to the field's edge, so structure that continues
+past the cut (parked cars along the kerb) can be read further out at no loss.  Cutting
+the cells in each candidate pose's own frame instead favours poses that take in bright
+cells, so it is not done.
+
+What the data must hold: labelled, occupied cells at several azimuths (three of the
+four quarters of the field of view) and ranges (nearer and farther than 25 m), in at
+least :data:`MIN_FRAMES` frames; otherwise,
 or when the jackknife spread is wider than :data:`MAX_YAW_SPREAD_DEG` /
 :data:`MAX_OFFSET_SPREAD_M`, or the best pose lies on the edge of the search, there is
 no estimate, only a reason.
