@@ -102,9 +102,9 @@ MAX_YAW_SPREAD_DEG = 1.0
 MAX_OFFSET_SPREAD_M = 0.3
 _COARSE_FRAMES = 150
 _FOV_MARGIN_DEG = 7.0
-#: Cells nearer than this are left out: there a 0.5 m cell spans 4 deg, and the radar
-#: sees an object's lower faces where the roof LiDAR outlines it from above (on the
-#: simulator's streets those cells pulled the lateral offset about 0.1 m aside).
+#: Cells nearer than this are left out: there a 0.5 m cell spans 4 deg or more, and the
+#: low radar and the roof LiDAR see an object from very different heights; on the
+#: simulator's streets those cells pulled the lateral offset aside.
 _MIN_RANGE_M = 8.0
 _SPLIT_RANGE_M = 25.0
 #: The radar maps (:class:`RadarMaps`): search sines per main lobe, map sines per
@@ -278,8 +278,8 @@ class MountSamples:
     float32 (F, R, K) (see :class:`RadarMaps`); ``dt_s`` (F,) radar stamp minus LiDAR
     stamp (before the time offset), ``speed_mps``, ``lateral_mps`` and ``yaw_rate_rps``
     (F,) the LiDAR's velocity (along its x and y axes) and yaw rate at the frame;
-    ``moving`` bool (F,) whether the radar moved (:data:`MOVING_MIN_SPEED_MPS`); ``block`` int64
-    (F,) the jackknife stretch of each frame."""
+    ``moving`` bool (F,) whether the radar moved (:data:`MOVING_MIN_SPEED_MPS`);
+    ``block`` int64 (F,) the jackknife stretch of each frame."""
 
     cells_xy: np.ndarray
     cell_frame: np.ndarray
