@@ -2,16 +2,19 @@
 
 :func:`sequence_evidence` is the per-sequence task of ``rdbev calibrate`` (one executor
 task, like ``rdbev labels``): one pass over the frames reads each cube, LiDAR scan and
-label grid, registers the scan on the previous one (:mod:`._odometry`), keeps the
-cube's Doppler x azimuth spectrum (:mod:`._doppler`) and its range x direction maps
-(:mod:`._mount`: the echoes of the static world's Doppler band, placed where they came
-from; the band from the radar's speed, its fold from the LiDAR's), and the occupied
-cells; after the pass the radar's speeds are found around the LiDAR's.  Nothing is
-written.
+label grid and registers the scan on the previous one (:mod:`._odometry`).  Each cube's
+Doppler x azimuth spectrum (:mod:`._doppler`) gives the radar's speed, searched around
+the LiDAR's at the frame's time as soon as the LiDAR's intervals reach it (a spectrum
+waits a frame or two, so memory does not grow with the sequence).  For the mount it
+keeps, of every frame or of every ``mount_stride``-th one
+(:data:`._run.MOUNT_FRAME_BUDGET`), the range x direction maps (:mod:`._mount`: the echoes of the static world's Doppler
+band, placed where they came from; the band from the radar's speed, its fold from the
+LiDAR's) and the occupied cells.  Nothing is written.
 """
 
 from __future__ import annotations
 
+import collections
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -77,9 +80,12 @@ def sequence_evidence(
     radar: RadarConfig,
     offset_range_m: float,
     storage_options: dict[str, Any] | None = None,
+    mount_stride: int = 1,
     progress: ProgressFn | None = None,
 ) -> SequenceEvidence:
-    """Gather one sequence's evidence (a top-level function, so processes can run it)."""
+    """Gather one sequence's evidence (a top-level function, so processes can run it):
+    every frame's radar speed and LiDAR motion, and the mount's maps and cells of every
+    ``mount_stride``-th frame (frames 0, stride, 2 stride, ...)."""
     from ..store import open_dataset
 
     reader = open_dataset(location, storage_options).sequence(seq_id)
@@ -92,48 +98,70 @@ def sequence_evidence(
     radar_ns = np.asarray(reader.radar_time_ns, np.int64)
     lidar_ns = np.asarray(reader.lidar_time_ns, np.int64)
     n = reader.n_frames
-    spectra, plain, mirrored, moved = [], [], [], []
+    stride = max(int(mount_stride), 1)
+    kept = np.arange(0, n, stride)
+    speeds = np.full(n, np.nan)
+    # Spectra wait here until the LiDAR's intervals reach their frame's time, which then
+    # fixes the prior their speed is searched around: a few frames, not the sequence.
+    waiting: collections.deque[tuple[int, np.ndarray]] = collections.deque()
+    plain, mirrored, moved = [], [], []
     cells, cell_frame = [], []
     for i in range(n):
         cube = reader.cube(i)
         spectrum = doppler.spectrum(cube)
-        spectra.append(spectrum)
         registration.add(
             reader.points(i),
             int(lidar_ns[i]),
             functools.partial(doppler.speed_score, spectrum),
         )
-        # The speed over the last scan interval says whether the radar moved, and sets
-        # the fold of the radar's own speed, which places the static world's Doppler band.
-        lidar_speed = registration.last_speed_mps
-        moving = abs(lidar_speed) >= MOVING_MIN_SPEED_MPS
-        speed = doppler.best_speed(spectrum, lidar_speed) if i > 0 else None
-        a, b = maps.maps(cube, speed)
-        plain.append(a)
-        mirrored.append(b)
-        moved.append(moving)
-        occupied = mask.cells(np.asarray(labels[i]))
-        cells.append(occupied)
-        cell_frame.append(np.full(len(occupied), i, np.int64))
+        waiting.append((i, spectrum))
+        while waiting and registration.covers(int(radar_ns[waiting[0][0]])):
+            _radar_speed(waiting.popleft(), registration, radar_ns, doppler, speeds)
+        if i % stride == 0:
+            # The speed over the last scan interval says whether the radar moved, and
+            # sets the fold of the radar's own speed, which places the static world's
+            # Doppler band.
+            lidar_speed = registration.last_speed_mps
+            moved.append(abs(lidar_speed) >= MOVING_MIN_SPEED_MPS)
+            speed = doppler.best_speed(spectrum, lidar_speed) if i > 0 else None
+            a, b = maps.maps(cube, speed)
+            plain.append(a)
+            mirrored.append(b)
+            occupied = mask.cells(np.asarray(labels[i]))
+            cells.append(occupied)
+            cell_frame.append(np.full(len(occupied), len(plain) - 1, np.int64))
         if progress is not None:
             progress(seq_id, i + 1, n)
+    while waiting:
+        _radar_speed(waiting.popleft(), registration, radar_ns, doppler, speeds)
     motion = registration.motion()
-    prior = _at(radar_ns, motion, motion.speed_mps)
-    speeds = np.full(n, np.nan)
-    if len(motion):
-        for i, spectrum in enumerate(spectra):
-            speeds[i] = doppler.best_speed(spectrum, float(prior[i]))
+    m = kept.size
     empty_map = np.zeros((0, radar.n_range, maps.sines.size), np.float32)
     samples = MountSamples(
-        cells_xy=np.concatenate(cells) if n else np.zeros((0, 2)),
-        cell_frame=np.concatenate(cell_frame) if n else np.zeros(0, np.int64),
-        maps=np.stack(plain) if n else empty_map,
-        mirrored_maps=np.stack(mirrored) if n else empty_map,
-        dt_s=(radar_ns - lidar_ns).astype(np.float64) * 1e-9,
-        speed_mps=_at(lidar_ns, motion, motion.speed_mps),
-        lateral_mps=_at(lidar_ns, motion, motion.lateral_mps),
-        yaw_rate_rps=_at(lidar_ns, motion, motion.yaw_rate_rps),
+        cells_xy=np.concatenate(cells) if m else np.zeros((0, 2)),
+        cell_frame=np.concatenate(cell_frame) if m else np.zeros(0, np.int64),
+        maps=np.stack(plain) if m else empty_map,
+        mirrored_maps=np.stack(mirrored) if m else empty_map,
+        dt_s=(radar_ns[kept] - lidar_ns[kept]).astype(np.float64) * 1e-9,
+        speed_mps=_at(lidar_ns[kept], motion, motion.speed_mps),
+        lateral_mps=_at(lidar_ns[kept], motion, motion.lateral_mps),
+        yaw_rate_rps=_at(lidar_ns[kept], motion, motion.yaw_rate_rps),
         moving=np.asarray(moved, bool),
-        block=np.arange(n, dtype=np.int64) // _BLOCK_FRAMES,
+        block=np.arange(m, dtype=np.int64) // _BLOCK_FRAMES,
     )
     return SequenceEvidence(seq_id, n, radar_ns, speeds, motion, samples)
+
+
+def _radar_speed(
+    item: tuple[int, np.ndarray],
+    registration: ScanRegistration,
+    radar_ns: np.ndarray,
+    doppler: DopplerSpeed,
+    speeds: np.ndarray,
+) -> None:
+    """Frame ``item[0]``'s radar speed from its spectrum, searched around the LiDAR's
+    speed at the frame's time (NaN while the LiDAR has none)."""
+    i, spectrum = item
+    prior = registration.speed_at(int(radar_ns[i]))
+    if prior is not None:
+        speeds[i] = doppler.best_speed(spectrum, prior)

@@ -28,6 +28,7 @@ series).
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -193,6 +194,28 @@ class ScanRegistration:
             guess,
             method,
             o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=opts.iterations),
+        )
+
+    def covers(self, time_ns: int) -> bool:
+        """Whether the intervals registered so far reach ``time_ns`` (their latest
+        midpoint is not earlier): later scans no longer change :meth:`speed_at` there."""
+        return bool(self._times) and self._times[-1] >= time_ns
+
+    def speed_at(self, time_ns: int) -> float | None:
+        """The speed at ``time_ns``, linear between interval midpoints and held beyond
+        the first and last (as ``np.interp``), or None before the second scan."""
+        times = self._times
+        if not times:
+            return None
+        if len(times) == 1:
+            return self._speeds[0]
+        j = min(max(bisect.bisect_right(times, time_ns) - 1, 0), len(times) - 2)
+        return float(
+            np.interp(
+                float(time_ns),
+                np.array(times[j : j + 2], np.float64),
+                np.array(self._speeds[j : j + 2], np.float64),
+            )
         )
 
     @property

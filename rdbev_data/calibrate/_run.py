@@ -4,6 +4,9 @@ Sequences are read by ``workers`` local processes or a Dask cluster (one task pe
 sequence, :func:`._evidence.sequence_evidence`); the coordinator fits the time offset
 (all sequences together, then each alone), then the mount with the cells moved by that
 offset (all together, then each alone), and judges every quantity against the rig.
+Memory stays bounded however large the dataset: the time offset needs a few numbers per
+frame, and the mount reads at most :data:`MOUNT_FRAME_BUDGET` frames (every k-th frame
+of each sequence beyond it).
 """
 
 from __future__ import annotations
@@ -63,6 +66,9 @@ QUANTITIES: dict[str, tuple[str, str]] = {
 THRESHOLDS: dict[str, float] = {"yaw_deg": 0.5, "x_m": 0.15, "y_m": 0.15, "time_offset_ms": 20.0}
 INSUFFICIENT = "insufficient data"
 _POOLED_BLOCKS = 8
+#: The most frames whose radar maps and label cells the mount search holds (about 110 KB
+#: a frame): beyond it every k-th frame of each sequence is read for the mount.
+MOUNT_FRAME_BUDGET = 4000
 _SPLITS = ("all", "train", "val")
 
 
@@ -223,7 +229,7 @@ def _estimate(
         mount = fit_mount(
             samples, radar, grid, tau_s, mirrored, start, offset_range_m=offset_range_m
         )
-    return _judge(label, every.n_frames, rig, timing, mount)
+    return _judge(label, sum(e.frames for e in evidence), rig, timing, mount)
 
 
 def _regroup_blocks(samples: MountSamples, blocks: int) -> MountSamples:
@@ -278,7 +284,11 @@ def calibrate(
     local = str(location)
     if "://" not in local:
         local = os.path.abspath(local)
-    tasks = [(local, i.id, key, rig.radar, offset_range_m, storage_options) for i in infos]
+    # The mount reads every k-th frame once the dataset holds more than its budget, so
+    # memory stays bounded however many frames there are; the time offset reads them all.
+    total = sum(int(i.n_frames) for i in infos)
+    stride = max(1, math.ceil(total / MOUNT_FRAME_BUDGET))
+    tasks = [(local, i.id, key, rig.radar, offset_range_m, storage_options, stride) for i in infos]
     evidence = map_sequences(
         sequence_evidence, tasks, workers, scheduler, progress, lambda e: e.frames
     )

@@ -6,12 +6,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from jsonschema import Draft202012Validator
 from rdbev_cli.main import cli
 
 from rdbev_data import calibrate
+from rdbev_data.calibrate._evidence import sequence_evidence
 from rdbev_data.config import load_rig
 from rdbev_data.store import open_dataset
 
@@ -226,3 +228,43 @@ def test_write_rig_replaces_a_file_whole(tmp_path: Path) -> None:
     assert load_rig(target) == default_rig() and list(tmp_path.iterdir()) == [target]
     with pytest.raises(ConfigError, match="cannot write the rig"):
         write_rig(tmp_path / "none" / "rig.toml", default_rig())
+
+
+def test_a_mount_stride_reads_every_kth_frame_for_the_mount(clean_dataset: Path) -> None:
+    """Past the mount's frame budget every k-th frame's maps and cells are kept; every
+    frame's radar speed still is."""
+    dataset = open_dataset(str(clean_dataset))
+    info = dataset.sequences()[0]
+    radar = dataset.rig.radar
+    every = sequence_evidence(str(clean_dataset), info.id, "0.5", radar, 1.0)
+    third = sequence_evidence(str(clean_dataset), info.id, "0.5", radar, 1.0, None, 3)
+    assert every.mount.n_frames == info.n_frames
+    assert third.mount.n_frames == -(-info.n_frames // 3)
+    # (ICP runs threaded: its last bits may differ from run to run)
+    np.testing.assert_allclose(third.radar_speed_mps, every.radar_speed_mps, rtol=1e-9)
+    np.testing.assert_array_equal(third.mount.maps, every.mount.maps[::3])
+    np.testing.assert_array_equal(third.mount.dt_s, every.mount.dt_s[::3])
+    keep = every.mount.cell_frame % 3 == 0
+    np.testing.assert_array_equal(third.mount.cells_xy, every.mount.cells_xy[keep])
+    assert np.isfinite(every.radar_speed_mps[1:]).all()
+
+
+def test_calibrate_keeps_the_mount_within_its_frame_budget(
+    clean_dataset: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import rdbev_data.calibrate._run as run
+
+    strides = []
+
+    def gather(*args, progress=None):  # type: ignore[no-untyped-def]
+        strides.append(args[6])
+        return sequence_evidence(*args, progress=progress)
+
+    monkeypatch.setattr(run, "MOUNT_FRAME_BUDGET", 30)
+    monkeypatch.setattr(run, "sequence_evidence", gather)
+    report = run.calibrate(clean_dataset).to_dict()
+    frames = open_dataset(str(clean_dataset)).n_frames
+    assert strides == [-(-frames // 30)] and strides[0] > 1
+    assert report["frames"] == frames
+    assert report["time_offset_ms"]["estimate"] is not None
+    assert report["yaw_deg"]["estimate"] is not None, report["yaw_deg"]

@@ -144,6 +144,22 @@ def test_lidar_speed_and_yaw_rate_from_registration() -> None:
     assert np.abs(motion.speed_mps - truth).max() < 0.08
     rate = np.array([sim.scene.ego.speed(x) * sim.scene.road.curvature_per_m for x in t])
     assert np.abs(motion.yaw_rate_rps - rate).max() < 0.01
+    # speed_at is np.interp over the intervals, to the bit, held beyond both ends.
+    times = motion.time_ns.astype(np.float64)
+    queries = [
+        int(motion.time_ns[0]) - 10**8,
+        *motion.time_ns.tolist(),
+        int(motion.time_ns[-1]) + 1,
+    ]
+    queries += [
+        int(a + (b - a) * 0.37)
+        for a, b in zip(motion.time_ns[:-1], motion.time_ns[1:], strict=True)
+    ]
+    for q in queries:
+        assert registration.speed_at(q) == np.interp(float(q), times, motion.speed_mps)
+    assert registration.covers(int(motion.time_ns[-1]))
+    assert not registration.covers(int(motion.time_ns[-1]) + 1)
+    assert ScanRegistration().speed_at(0) is None and not ScanRegistration().covers(0)
 
 
 @pytest.mark.slow
