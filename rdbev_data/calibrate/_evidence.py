@@ -7,9 +7,10 @@ Doppler x azimuth spectrum (:mod:`._doppler`) gives the radar's speed, searched 
 the LiDAR's at the frame's time as soon as the LiDAR's intervals reach it (a spectrum
 waits a frame or two, so memory does not grow with the sequence).  For the mount it
 keeps, of every frame or of every ``mount_stride``-th one
-(:data:`._run.MOUNT_FRAME_BUDGET`), the range x direction maps (:mod:`._mount`: the echoes of the static world's Doppler
-band, placed where they came from; the band from the radar's speed, its fold from the
-LiDAR's) and the occupied cells.  Nothing is written.
+(:data:`._run.MOUNT_FRAME_BUDGET`), the range x direction maps (:mod:`._mount`: the
+echoes of the static world's Doppler band, placed where they came from; the band from
+the radar's speed, its fold from the LiDAR's) and the occupied cells.  Nothing is
+written.
 """
 
 from __future__ import annotations
